@@ -1,0 +1,1 @@
+"""The human side: gesture recognition, keyboard operator, scripted operators."""

@@ -1,0 +1,1 @@
+"""The wire between operator and robot: TCP byte and JSON-line protocols, arbitration, timeouts."""

@@ -1,0 +1,1 @@
+"""Onboard camera image -> lane pose (d, phi): detection, ground projection, histogram filter."""

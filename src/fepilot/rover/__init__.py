@@ -1,0 +1,1 @@
+"""The lane-following rover: kinematics, learned model, cost, grid, preferences, presets."""

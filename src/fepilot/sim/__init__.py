@@ -1,0 +1,1 @@
+"""The simulated testbed: track geometry, vehicle, onboard camera and the Gymnasium environment."""
