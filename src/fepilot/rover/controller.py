@@ -1,0 +1,328 @@
+"""The integrated controller of the lane-following rover.
+
+Ties the rover's models to the core: for a lane pose x = (d, phi) and a preference, it builds
+q(u|x) (preference model), mu_p (unicycle), mu_q (learned regression), the combined loss
+l~(x, u) (Eq. twisted_cost) and the integrated policy pi*(u|x) (Eq. optimal_integrated_policy),
+then picks an action (argmax, as in the paper, or a random draw).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fepilot.core.loss import combined_loss
+from fepilot.core.policy import integrated_policy
+from fepilot.core.protocols import ActionCost
+from fepilot.core.sampling import argmax_index, sample_index
+from fepilot.rover.cost import LaneCost
+from fepilot.rover.grid import DiffDriveLimits, action_grid
+from fepilot.rover.kinematics import UnicycleLaneModel
+from fepilot.rover.model import LinearStateModel
+from fepilot.rover.params import RoverParams, load_preset
+from fepilot.rover.preference_model import TruncatedGaussianPreference
+from fepilot.rover.preferences import Preference, u_ref_of
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RoverPolicy:
+    """pi*(u|x) for one state and preference, with every term that built it.
+
+    Attributes
+    ----------
+    actions : array (M, 2)
+        The action set (v, omega).
+    log_q_u : array (M,)
+        log q(u|x).
+    mu_p, mu_q : array (M, 2)
+        Means of the environment and generative state models.
+    kl, expected_cost, action_cost, loss : array (M,)
+        The terms of l~(x, u) and their sum.
+    log_probs : array (M,)
+        log pi*(u|x).
+    log_Z : float
+        log of the normalizer; the free energy is -log Z (Lemma 1 iii).
+    index : int
+        Index of the chosen action (-1 when Stop bypassed the policy).
+    chosen : (float, float)
+        The command (v, omega) sent to the robot.
+    barrier : bool
+        The authors' barrier flag for the next state predicted under u_ref.
+    u_ref : array (2,)
+    preference : Preference
+    bypassed : bool
+        True for Stop: the policy is computed for display but (0, 0) is sent.
+    """
+
+    actions: FloatArray
+    log_q_u: FloatArray
+    mu_p: FloatArray
+    mu_q: FloatArray
+    kl: FloatArray
+    expected_cost: FloatArray
+    action_cost: FloatArray
+    loss: FloatArray
+    log_probs: FloatArray
+    log_Z: float
+    index: int
+    chosen: tuple[float, float]
+    barrier: bool
+    u_ref: FloatArray
+    preference: Preference
+    bypassed: bool
+
+    @property
+    def probs(self) -> FloatArray:
+        """pi*(u|x), (M,)."""
+        return np.asarray(np.exp(self.log_probs), dtype=np.float64)
+
+    @property
+    def M(self) -> int:
+        """Number of actions."""
+        return int(self.actions.shape[0])
+
+    @property
+    def Z(self) -> float:
+        """The normalizer Z = E_q[exp(-l~)]."""
+        return float(np.exp(self.log_Z))
+
+    @property
+    def free_energy(self) -> float:
+        """The optimal value -log Z of Problem 1 (Lemma 1 iii)."""
+        return float(-self.log_Z)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary (the ``fepilot policy --json`` layout)."""
+        probs = self.probs
+        return {
+            "preference": self.preference.value,
+            "u_ref": {"v": float(self.u_ref[0]), "omega": float(self.u_ref[1])},
+            "M": self.M,
+            "Z": self.Z,
+            "log_Z": self.log_Z,
+            "free_energy": self.free_energy,
+            "bypassed": self.bypassed,
+            "barrier": self.barrier,
+            "chosen": {"v": self.chosen[0], "omega": self.chosen[1]},
+            "actions": [
+                {
+                    "v": float(self.actions[i, 0]),
+                    "omega": float(self.actions[i, 1]),
+                    "prob": float(probs[i]),
+                    "log_q_u": float(self.log_q_u[i]),
+                    "mu_p": [float(self.mu_p[i, 0]), float(self.mu_p[i, 1])],
+                    "mu_q": [float(self.mu_q[i, 0]), float(self.mu_q[i, 1])],
+                    "kl": float(self.kl[i]),
+                    "expected_cost": float(self.expected_cost[i]),
+                    "action_cost": float(self.action_cost[i]),
+                    "loss": float(self.loss[i]),
+                }
+                for i in range(self.M)
+            ],
+        }
+
+
+def _check_states(x: ArrayLike, batch: bool) -> FloatArray:
+    arr = np.asarray(x, dtype=np.float64)
+    want = "(N, 2)" if batch else "(2,)"
+    if (batch and (arr.ndim != 2 or arr.shape[1] != 2)) or (not batch and arr.shape != (2,)):
+        raise ValueError(f"state must have shape {want} = [d, phi], got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"state must be finite, got {arr.tolist()}")
+    return arr
+
+
+class Controller:
+    """The free-energy integrated controller of the rover.
+
+    Parameters
+    ----------
+    params : RoverParams
+        The configuration (see the presets).
+    model : LinearStateModel, optional
+        The generative state model; default: the file named by ``params.model``.
+    action_cost : callable, optional
+        c_u(u): (M, 2) -> (M,); zero when omitted (as in the paper's experiments).
+    seed : int, optional
+        Seed of the generator used by ``sampler="random"`` when ``act`` gets no ``rng``.
+    """
+
+    def __init__(
+        self,
+        params: RoverParams,
+        model: LinearStateModel | None = None,
+        action_cost: ActionCost | None = None,
+        seed: int | None = None,
+    ) -> None:
+        self.params = params
+        p = params
+        limits = (
+            DiffDriveLimits(p.wheel_base, p.wheel_speed_max, p.wheel_deadband,
+                            p.wheel_limit_inclusive)
+            if p.feasibility_filter
+            else None
+        )
+        self.actions: FloatArray = action_grid(
+            p.v_max, p.omega_max, p.M_v, p.M_omega, p.grid_endpoint, limits
+        )
+        self.environment_model = UnicycleLaneModel(p.dt, p.sigma_p)
+        self.generative_model = (
+            model if model is not None else LinearStateModel.load(p.model or None, p.dt, p.sigma_q)
+        )
+        self.cost = LaneCost(
+            p.d_scale, p.phi_scale, p.gamma_d, p.gamma_phi, p.gamma_c, p.gamma_barrier, p.beta,
+            p.d_th,
+        )
+        self.preference_model = TruncatedGaussianPreference(p.sigma_v, p.sigma_omega)
+        c_u = np.zeros(len(self.actions)) if action_cost is None else action_cost(self.actions)
+        self.action_cost_values: FloatArray = np.asarray(c_u, dtype=np.float64)
+        if self.action_cost_values.shape != (len(self.actions),) or not np.all(
+            np.isfinite(self.action_cost_values)
+        ):
+            raise ValueError("action_cost must map the (M, 2) actions to M finite values")
+        self._rng = np.random.default_rng(seed)
+        # log q(u|x) does not depend on x: one array per preference, computed once.
+        self._log_q_u = {
+            pref: self.preference_model.log_q_u(
+                self.actions, None if pref is Preference.NONE else self.u_ref(pref)
+            )
+            for pref in Preference
+        }
+
+    @classmethod
+    def from_preset(cls, name: str, seed: int | None = None, **overrides: Any) -> Controller:
+        """A controller from a shipped preset (``"straight"``, ``"full_lap"``, ...) or TOML path.
+
+        Any :class:`RoverParams` field can be overridden by keyword; unknown names raise
+        ``ValueError``.
+        """
+        return cls(load_preset(name, **overrides), seed=seed)
+
+    # --- the policy ---------------------------------------------------------------------------
+    @property
+    def M(self) -> int:
+        """Number of feasible actions."""
+        return int(self.actions.shape[0])
+
+    def u_ref(self, preference: Preference | str) -> FloatArray:
+        """The desired input of a preference, [v, omega]."""
+        return u_ref_of(Preference.parse(preference), self.params.v_ref, self.params.omega_ref)
+
+    def _loss_terms(self, x: FloatArray) -> tuple[FloatArray, FloatArray, Any]:
+        """mu_p, mu_q and the loss terms for states (N, 2): arrays (N, M, ...)."""
+        p = self.params
+        mu_p = self.environment_model.mean(x, self.actions)  # mu_p: exact unicycle
+        mu_q = self.generative_model.mean(x, self.actions)  # mu_q: learned regression
+        terms = combined_loss(  # l~ = KL(p || q) + E_p[c] + c_u (Eq. twisted_cost)
+            mu_p, p.sigma_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
+            expectation=p.expectation,  # type: ignore[arg-type]
+            order=p.gh_order,
+        )
+        return mu_p, mu_q, terms
+
+    def policy(self, x: ArrayLike, preference: Preference | str) -> RoverPolicy:
+        """pi*(u|x) with all its terms, for one state x = [d, phi] and a preference."""
+        xs = _check_states(x, batch=False)
+        pref = Preference.parse(preference)
+        mu_p, mu_q, terms = self._loss_terms(xs[None, :])
+        log_q_u = self._log_q_u[pref]
+        loss = terms.loss[0]
+        pi = integrated_policy(log_q_u, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
+        index = int(argmax_index(pi.log_probs))
+        bypassed = pref is Preference.STOP
+        chosen = (0.0, 0.0) if bypassed else (
+            float(self.actions[index, 0]), float(self.actions[index, 1]))
+        return RoverPolicy(
+            actions=self.actions, log_q_u=log_q_u, mu_p=mu_p[0], mu_q=mu_q[0],
+            kl=terms.kl[0], expected_cost=terms.expected_cost[0],
+            action_cost=terms.action_cost[0], loss=loss, log_probs=pi.log_probs,
+            log_Z=float(pi.log_Z), index=-1 if bypassed else index, chosen=chosen,
+            barrier=self.barrier(xs, pref, chosen), u_ref=self.u_ref(pref), preference=pref,
+            bypassed=bypassed,
+        )
+
+    def _prefs(
+        self, preferences: Preference | str | Sequence[Preference | str], n: int
+    ) -> list[Preference]:
+        if isinstance(preferences, (str, Preference)):
+            return [Preference.parse(preferences)] * n
+        prefs = [Preference.parse(p) for p in preferences]
+        if len(prefs) != n:
+            raise ValueError(f"got {len(prefs)} preferences for {n} states")
+        return prefs
+
+    def log_policy_batch(
+        self, states: ArrayLike, preferences: Preference | str | Sequence[Preference | str]
+    ) -> FloatArray:
+        """log pi*(u|x) for N states at once, (N, M); one preference or one per state."""
+        xs = _check_states(states, batch=True)
+        prefs = self._prefs(preferences, len(xs))
+        _, _, terms = self._loss_terms(xs)
+        log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
+            self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
+        return integrated_policy(log_q_u, terms.loss).log_probs
+
+    def policy_batch(
+        self, states: ArrayLike, preferences: Preference | str | Sequence[Preference | str]
+    ) -> FloatArray:
+        """pi*(u|x) for N states at once, (N, M) probabilities (rows sum to one)."""
+        return np.asarray(np.exp(self.log_policy_batch(states, preferences)), dtype=np.float64)
+
+    def act_batch(
+        self,
+        states: ArrayLike,
+        preferences: Preference | str | Sequence[Preference | str],
+        rng: np.random.Generator | None = None,
+    ) -> FloatArray:
+        """Commands (N, 2) for N states (agents) at once; Stop rows are exactly (0, 0)."""
+        log_probs = self.log_policy_batch(states, preferences)
+        prefs = self._prefs(preferences, log_probs.shape[0])
+        if self.params.sampler == "random":
+            idx = sample_index(log_probs, rng if rng is not None else self._rng)
+        else:
+            idx = argmax_index(log_probs)
+        u = self.actions[idx].copy()
+        u[[p is Preference.STOP for p in prefs]] = 0.0  # Stop bypasses the policy
+        return u
+
+    def act(
+        self,
+        x: ArrayLike,
+        preference: Preference | str,
+        rng: np.random.Generator | None = None,
+    ) -> tuple[float, float]:
+        """The command (v, omega) for lane pose x = [d, phi] and a preference.
+
+        Stop bypasses the policy and returns exactly (0.0, 0.0). The command is never NaN: a
+        non-finite state raises ``ValueError``.
+        """
+        xs = _check_states(x, batch=False)
+        pref = Preference.parse(preference)
+        if pref is Preference.STOP:
+            return (0.0, 0.0)
+        _, _, terms = self._loss_terms(xs[None, :])
+        logits = self._log_q_u[pref] - terms.loss[0]  # log q(u|x) - l~(x, u), unnormalized
+        if self.params.sampler == "random":
+            pi = integrated_policy(self._log_q_u[pref], terms.loss[0])
+            index = int(sample_index(pi.log_probs, rng if rng is not None else self._rng))
+        else:
+            index = int(np.argmax(logits))  # argmax pi* needs no normalizer
+        return (float(self.actions[index, 0]), float(self.actions[index, 1]))
+
+    def barrier(
+        self, x: ArrayLike, preference: Preference | str, chosen: tuple[float, float] | None = None
+    ) -> bool:
+        """The authors' barrier flag: |d_bar| > d_th at the next state predicted under u_ref.
+
+        Without a preference (``none``) there is no u_ref; the chosen action is used instead.
+        """
+        pref = Preference.parse(preference)
+        u = self.u_ref(pref) if pref is not Preference.NONE or chosen is None else np.array(chosen)
+        x_next = self.environment_model.mean(np.asarray(x, dtype=np.float64), u[None, :])
+        return bool(self.cost.barrier_active(x_next)[0])

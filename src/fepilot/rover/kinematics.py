@@ -1,0 +1,57 @@
+"""The environment model's mean mu_p: the exact one-step unicycle in lane coordinates.
+
+d' = d + (v / omega)(cos phi - cos(phi + omega dt)),  phi' = phi + omega dt,
+with the limit d' = d + v sin(phi) dt as omega -> 0 (Sec. "Control Pipeline"; NOTES.md).
+Using cos a - cos(a + b) = 2 sin(a + b/2) sin(b/2), the update is written as
+d' = d + v dt sin(phi + omega dt / 2) sinc(omega dt / 2), which is smooth through omega = 0:
+no branch, no jump.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def unicycle_lane_step(x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
+    """mu_p(x, u): the next lane pose for every state and action.
+
+    Parameters
+    ----------
+    x : array (N, 2) or (2,)
+        Lane poses [d, phi] (m, rad).
+    u : array (M, 2)
+        Actions [v, omega] (m/s, rad/s).
+    dt : float
+        Control period, s.
+
+    Returns
+    -------
+    array (N, M, 2), or (M, 2) for a single state
+    """
+    x = np.asarray(x, dtype=np.float64)
+    single = x.ndim == 1
+    xs = x[None, :] if single else x
+    d, phi = xs[:, 0:1], xs[:, 1:2]  # (N, 1)
+    v, omega = u[:, 0], u[:, 1]  # (M,)
+    half = 0.5 * omega * dt
+    # np.sinc(y) = sin(pi y) / (pi y), so sinc(half) = np.sinc(half / pi).
+    reach = v * dt * np.sinc(half / np.pi)  # (M,)
+    d_next = d + reach * np.sin(phi + half)  # exact unicycle, smooth in omega
+    phi_next = phi + omega * dt
+    out = np.stack([d_next, np.broadcast_to(phi_next, d_next.shape)], axis=-1)
+    return out[0] if single else out
+
+
+class UnicycleLaneModel:
+    """p(x'|x,u) = N(mu_p, sigma^2 I) with mu_p the exact one-step unicycle."""
+
+    def __init__(self, dt: float, sigma: float) -> None:
+        self.dt = float(dt)
+        self.sigma = float(sigma)
+
+    def mean(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """mu_p, (N, 2) x (M, 2) -> (N, M, 2)."""
+        return unicycle_lane_step(x, u, self.dt)

@@ -1,0 +1,169 @@
+"""The rover's parameters: one frozen dataclass, loaded from TOML presets shipped in the package.
+
+Every field is overridable (``Controller.from_preset(name, sigma_v=0.3)``); an unknown name or
+a value of the wrong type or range is a ``ValueError`` that names the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from fepilot.core.loss import EXPECTATIONS
+
+SAMPLERS: tuple[str, ...] = ("argmax", "random")
+
+
+@dataclass(frozen=True)
+class RoverParams:
+    """Parameters of the lane-following instance (NOTES.md, "Published parameter table")."""
+
+    dt: float = 0.2  # control period, s (5 Hz)
+    # Action set U = [0, v_max] x [-omega_max, omega_max] and its grid.
+    v_max: float = 0.25  # m/s
+    omega_max: float = 2.5  # rad/s
+    M_v: int = 11  # linear velocity bins
+    M_omega: int = 21  # angular velocity bins
+    grid_endpoint: bool = True  # True: the paper's grid (ends included); False: the code's
+    feasibility_filter: bool = True  # keep only actions the wheels can produce
+    wheel_base: float = 0.1  # L, m
+    wheel_speed_max: float = 0.3  # wheel saturation, m/s
+    wheel_deadband: float = 0.07  # motor deadband, m/s
+    wheel_limit_inclusive: bool = False  # is |v_wheel| == wheel_speed_max feasible? (code: no)
+    # Preferences -> u_ref.
+    v_ref: float = 0.2  # Forward, m/s
+    omega_ref: float = 2.0  # Left (+) / Right (-), rad/s
+    # q(u|x): Gaussian around u_ref truncated to the grid.
+    sigma_v: float = 0.2  # m/s
+    sigma_omega: float = 2.0  # rad/s
+    # p(x'|x,u) and q(x'|x,u): isotropic Gaussians.
+    sigma_p: float = 0.1  # std of the environment model
+    sigma_q: float = 0.1  # std of the generative state model
+    model: str = ""  # path of the generative model .npz; "" = the shipped default
+    # State cost c(x) = c_err + c_barrier.
+    d_scale: float = 0.105  # m, half a lane
+    phi_scale: float = 0.4  # rad
+    gamma_d: float = 7.0
+    gamma_phi: float = 2.0
+    gamma_c: float = 2.5
+    gamma_barrier: float = 20.0
+    beta: float = 10.0
+    d_th: float = 0.8  # barrier threshold on |d / d_scale|
+    # How E_p[c(X')] is evaluated: "mean" (authors' code) or "gauss-hermite" (Eq. twisted_cost).
+    expectation: str = "mean"
+    gh_order: int = 7  # Gauss-Hermite nodes per dimension
+    # Sampling from pi*: "argmax" (the paper) or "random".
+    sampler: str = "argmax"
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            want = {"float": float, "int": int, "bool": bool, "str": str}[str(f.type)]
+            if want is float and isinstance(value, int) and not isinstance(value, bool):
+                object.__setattr__(self, f.name, float(value))
+                value = float(value)
+            if not isinstance(value, want) or (want is not bool and isinstance(value, bool)):
+                raise ValueError(
+                    f"parameter {f.name!r} must be of type {want.__name__}, got {value!r}"
+                )
+            if want is float and value != value:  # NaN
+                raise ValueError(f"parameter {f.name!r} must be a number, got NaN")
+        positive = (
+            "dt", "v_max", "omega_max", "wheel_base", "wheel_speed_max", "v_ref", "omega_ref",
+            "sigma_v", "sigma_omega", "sigma_p", "sigma_q", "d_scale", "phi_scale", "beta",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (0.0 < value < float("inf")):
+                raise ValueError(f"parameter {name!r} must be positive and finite, got {value!r}")
+        for name in ("wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th"):
+            value = getattr(self, name)
+            if not (0.0 <= value < float("inf")):
+                raise ValueError(f"parameter {name!r} must be >= 0 and finite, got {value!r}")
+        for name in ("M_v", "M_omega", "gh_order"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"parameter {name!r} must be >= 1, got {getattr(self, name)!r}")
+        if self.expectation not in EXPECTATIONS:
+            raise ValueError(
+                f"parameter 'expectation' must be one of {EXPECTATIONS}, got {self.expectation!r}"
+            )
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"parameter 'sampler' must be one of {SAMPLERS}, got {self.sampler!r}")
+
+    # --- construction -------------------------------------------------------------------------
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """All parameter names."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], source: str = "parameters") -> RoverParams:
+        """Build from a flat mapping; unknown keys raise ``ValueError`` naming them."""
+        known = set(cls.field_names())
+        for key in values:
+            if key not in known:
+                close = difflib.get_close_matches(key, sorted(known), n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise ValueError(f"unknown parameter {key!r} in {source}{hint}")
+        return cls(**values)
+
+    @classmethod
+    def from_toml(cls, text: str, source: str = "TOML") -> RoverParams:
+        """Parse a flat TOML document of parameters (a ``[rover]`` table is also accepted)."""
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{source} is not valid TOML: {exc}") from exc
+        if set(data) == {"rover"} and isinstance(data["rover"], dict):
+            data = data["rover"]
+        return cls.from_mapping(data, source)
+
+    def replace(self, **overrides: Any) -> RoverParams:
+        """A copy with some fields changed (validated; unknown names rejected)."""
+        return RoverParams.from_mapping({**dataclasses.asdict(self), **overrides}, "overrides")
+
+    def to_toml(self) -> str:
+        """The full configuration as TOML (loadable with :meth:`from_toml`)."""
+        lines = []
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            elif isinstance(value, str):
+                text = '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            else:
+                text = repr(value)
+            lines.append(f"{f.name} = {text}")
+        return "\n".join(lines) + "\n"
+
+
+def preset_names() -> tuple[str, ...]:
+    """Names of the presets shipped in the package."""
+    folder = resources.files("fepilot.rover") / "presets"
+    return tuple(sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml")))
+
+
+def load_preset(name: str, **overrides: Any) -> RoverParams:
+    """Load a shipped preset by name, or a TOML file by path, then apply overrides.
+
+    Raises
+    ------
+    ValueError
+        For an unknown preset, an unknown parameter or an invalid value.
+    """
+    path = Path(name)
+    if name.endswith(".toml") and path.is_file():
+        text, source = path.read_text(), str(path)
+    else:
+        names = preset_names()
+        if name not in names:
+            raise ValueError(f"unknown preset {name!r}: choose one of {', '.join(names)}")
+        res = resources.files("fepilot.rover") / "presets" / f"{name}.toml"
+        text, source = res.read_text(), f"preset {name!r}"
+    base = RoverParams.from_toml(text, source)
+    return base.replace(**overrides) if overrides else base
