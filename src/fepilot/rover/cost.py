@@ -40,7 +40,7 @@ class LaneCost:
     d_th: float = 0.8
 
     def error(self, x: FloatArray) -> FloatArray:
-        """c_err = gamma_d d_bar^2 + gamma_phi phi_bar^2 + gamma_c d_bar phi_bar; (..., 2) -> (...)."""
+        """c_err = gamma_d d_bar^2 + gamma_phi phi_bar^2 + gamma_c d_bar phi_bar (Sec. IV-B)."""
         d_bar = x[..., 0] / self.d_scale
         phi_bar = x[..., 1] / self.phi_scale
         return np.asarray(
