@@ -129,8 +129,8 @@ def gauss_hermite_expectation(
     if order < 1:
         raise ValueError(f"order must be >= 1, got {order}")
     mu = np.asarray(mu, dtype=np.float64)
-    sigma = np.asarray(sigma, dtype=np.float64)
+    sigma = np.broadcast_to(np.asarray(sigma, dtype=np.float64), mu.shape)
     nodes, weights = _hermite_rule(order, mu.shape[-1])
-    points = mu[..., None, :] + np.asarray(sigma)[..., None, :] * nodes  # (..., K^D, D)
+    points = mu[..., None, :] + sigma[..., None, :] * nodes  # (..., K^D, D)
     values = np.asarray(f(points), dtype=np.float64)  # (..., K^D)
     return np.asarray(values @ weights, dtype=np.float64)

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 
 FloatArray = NDArray[np.float64]
 
@@ -46,10 +45,12 @@ class IntegratedPolicy:
         return np.asarray(-self.log_Z, dtype=np.float64)
 
 
-def _finite_check(name: str, a: FloatArray, allow_neg_inf: bool = False) -> None:
-    bad = np.isnan(a) | (np.isposinf(a) if allow_neg_inf else ~np.isfinite(a))
-    if np.any(bad):
-        raise ValueError(f"{name} contains {'NaN or +inf' if allow_neg_inf else 'NaN or inf'}")
+def logsumexp(a: FloatArray) -> FloatArray:
+    """log sum exp over the last axis, shifted by the maximum (no overflow, no underflow)."""
+    m = np.max(a, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore"):  # all -inf rows give NaN here and are rejected later
+        e = np.exp(a - m)
+    return np.asarray(np.log(np.sum(e, axis=-1)) + m[..., 0], dtype=np.float64)
 
 
 def integrated_policy(log_q_u: ArrayLike, loss: ArrayLike) -> IntegratedPolicy:
@@ -70,11 +71,13 @@ def integrated_policy(log_q_u: ArrayLike, loss: ArrayLike) -> IntegratedPolicy:
     """
     log_q_u = np.asarray(log_q_u, dtype=np.float64)
     loss = np.asarray(loss, dtype=np.float64)
-    _finite_check("log_q_u", log_q_u, allow_neg_inf=True)
-    _finite_check("loss", loss)
+    if not np.all(np.isfinite(loss)):
+        raise ValueError("loss contains NaN or inf")
+    if np.any(np.isnan(log_q_u) | np.isposinf(log_q_u)):
+        raise ValueError("log_q_u contains NaN or +inf")
     logits = log_q_u - loss  # log q(u|x) - l~(x, u)
-    log_Z = np.asarray(logsumexp(logits, axis=-1), dtype=np.float64)  # Z = E_q[exp(-l~)]
-    if np.any(~np.isfinite(log_Z)):
+    log_Z = logsumexp(logits)  # log Z, Z = E_q[exp(-l~)]
+    if not np.all(np.isfinite(log_Z)):
         raise ValueError("q(u|x) puts no mass on any action (all log_q_u are -inf)")
     return IntegratedPolicy(log_probs=logits - log_Z[..., None], log_Z=log_Z)
 

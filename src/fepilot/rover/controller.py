@@ -8,6 +8,7 @@ then picks an action (argmax, as in the paper, or a random draw).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,6 +27,7 @@ from fepilot.rover.model import LinearStateModel
 from fepilot.rover.params import RoverParams, load_preset
 from fepilot.rover.preference_model import TruncatedGaussianPreference
 from fepilot.rover.preferences import Preference, u_ref_of
+from fepilot.rover.quadratic import PAIRS, QuadraticLoss, state_features
 
 FloatArray = NDArray[np.float64]
 
@@ -129,6 +131,9 @@ class RoverPolicy:
 
 
 def _check_states(x: ArrayLike, batch: bool) -> FloatArray:
+    if not batch and type(x) is np.ndarray and x.shape == (2,) and x.dtype == np.float64:
+        if math.isfinite(x[0]) and math.isfinite(x[1]):  # the common case, kept cheap
+            return x
     arr = np.asarray(x, dtype=np.float64)
     want = "(N, 2)" if batch else "(2,)"
     if (batch and (arr.ndim != 2 or arr.shape[1] != 2)) or (not batch and arr.shape != (2,)):
@@ -194,6 +199,16 @@ class Controller:
             )
             for pref in Preference
         }
+        # Exact fast path for the cost at the mean: l~ as a quadratic form in state features.
+        self._quadratic = (
+            QuadraticLoss(self.actions, p.dt, self.generative_model, self.cost, p.sigma_p,
+                          p.sigma_q)
+            if p.expectation == "mean"
+            else None
+        )
+        self._prior_logits = {  # log q(u|x) - c_u(u), the state-independent part of the logits
+            pref: lq - self.action_cost_values for pref, lq in self._log_q_u.items()
+        }
 
     @classmethod
     def from_preset(cls, name: str, seed: int | None = None, **overrides: Any) -> Controller:
@@ -234,7 +249,8 @@ class Controller:
         log_q_u = self._log_q_u[pref]
         loss = terms.loss[0]
         pi = integrated_policy(log_q_u, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
-        index = int(argmax_index(pi.log_probs))
+        # The same argmax as ``act`` (which may take the fast path), ties included.
+        index = self._argmax_index(xs, pref) if self._quadratic else int(argmax_index(pi.log_probs))
         bypassed = pref is Preference.STOP
         chosen = (0.0, 0.0) if bypassed else (
             float(self.actions[index, 0]), float(self.actions[index, 1]))
@@ -263,10 +279,29 @@ class Controller:
         """log pi*(u|x) for N states at once, (N, M); one preference or one per state."""
         xs = _check_states(states, batch=True)
         prefs = self._prefs(preferences, len(xs))
+        if self._quadratic is not None:  # exact fast path: one matrix product for all states
+            prior = self._prior_rows(prefs)
+            return integrated_policy(prior, self._quadratic.loss(state_features(xs))).log_probs
         _, _, terms = self._loss_terms(xs)
         log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
             self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
         return integrated_policy(log_q_u, terms.loss).log_probs
+
+    def _prior_rows(self, prefs: list[Preference]) -> FloatArray:
+        if len(set(prefs)) == 1:
+            return self._prior_logits[prefs[0]]
+        return np.stack([self._prior_logits[p] for p in prefs])
+
+    def _argmax_index(self, x: FloatArray, pref: Preference) -> int:
+        """argmax_u pi*(u|x) = argmax_u [log q(u|x) - l~(x, u)]: no normalizer needed."""
+        if self._quadratic is None:
+            _, _, terms = self._loss_terms(x[None, :])
+            return int(np.argmax(self._log_q_u[pref] - terms.loss[0]))
+        d, phi = float(x[0]), float(x[1])
+        f = (1.0, d, phi, math.sin(phi), math.cos(phi))
+        g = np.array([f[i] * f[j] for i, j in PAIRS])  # the 15 features of quadratic.py
+        logits = self._prior_logits[pref] - self._quadratic.loss(g)
+        return int(np.argmax(logits))
 
     def policy_batch(
         self, states: ArrayLike, preferences: Preference | str | Sequence[Preference | str]
@@ -281,12 +316,15 @@ class Controller:
         rng: np.random.Generator | None = None,
     ) -> FloatArray:
         """Commands (N, 2) for N states (agents) at once; Stop rows are exactly (0, 0)."""
-        log_probs = self.log_policy_batch(states, preferences)
-        prefs = self._prefs(preferences, log_probs.shape[0])
+        xs = _check_states(states, batch=True)
+        prefs = self._prefs(preferences, len(xs))
         if self.params.sampler == "random":
+            log_probs = self.log_policy_batch(xs, prefs)
             idx = sample_index(log_probs, rng if rng is not None else self._rng)
+        elif self._quadratic is not None:  # argmax needs no normalizer
+            idx = argmax_index(self._prior_rows(prefs) - self._quadratic.loss(state_features(xs)))
         else:
-            idx = argmax_index(log_probs)
+            idx = argmax_index(self.log_policy_batch(xs, prefs))
         u = self.actions[idx].copy()
         u[[p is Preference.STOP for p in prefs]] = 0.0  # Stop bypasses the policy
         return u
@@ -306,13 +344,11 @@ class Controller:
         pref = Preference.parse(preference)
         if pref is Preference.STOP:
             return (0.0, 0.0)
-        _, _, terms = self._loss_terms(xs[None, :])
-        logits = self._log_q_u[pref] - terms.loss[0]  # log q(u|x) - l~(x, u), unnormalized
         if self.params.sampler == "random":
-            pi = integrated_policy(self._log_q_u[pref], terms.loss[0])
-            index = int(sample_index(pi.log_probs, rng if rng is not None else self._rng))
+            log_probs = self.log_policy_batch(xs[None, :], pref)[0]
+            index = int(sample_index(log_probs, rng if rng is not None else self._rng))
         else:
-            index = int(np.argmax(logits))  # argmax pi* needs no normalizer
+            index = self._argmax_index(xs, pref)  # the paper's choice: the most probable action
         return (float(self.actions[index, 0]), float(self.actions[index, 1]))
 
     def barrier(

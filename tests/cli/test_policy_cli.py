@@ -1,0 +1,47 @@
+"""``fepilot policy`` and ``fepilot train-model`` end to end, in a subprocess."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from fepilot import Controller
+
+
+def fepilot(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "fepilot", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_policy_json_layout_and_values():
+    out = fepilot("policy", "--preset", "full_lap", "--state", "0.03", "-0.1",
+                  "--preference", "L", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["M"] == len(data["actions"]) == 107
+    probs = np.array([a["prob"] for a in data["actions"]])
+    np.testing.assert_allclose(probs.sum(), 1.0, rtol=1e-9)
+    np.testing.assert_allclose(data["free_energy"], -np.log(data["Z"]), rtol=1e-9)
+    a = data["actions"][0]
+    assert set(a) == {"v", "omega", "prob", "log_q_u", "mu_p", "mu_q", "kl", "expected_cost",
+                      "action_cost", "loss"}
+    best = max(data["actions"], key=lambda r: r["prob"])
+    assert data["chosen"] == {"v": best["v"], "omega": best["omega"]}
+    want = Controller.from_preset("full_lap").act(np.array([0.03, -0.1]), "L")
+    assert (data["chosen"]["v"], data["chosen"]["omega"]) == want
+
+
+def test_policy_table_and_errors():
+    out = fepilot("policy", "--preference", "S")
+    assert out.returncode == 0 and "Stop bypasses" in out.stdout
+    bad = fepilot("policy", "--set", "gamma_x=1")
+    assert bad.returncode == 2 and "unknown parameter 'gamma_x'" in bad.stderr
+
+
+def test_train_model_reproduces_shipped_file(tmp_path):
+    from fepilot.rover.model import default_model_path
+
+    out = fepilot("train-model", "--out", str(tmp_path / "m.npz"))
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "m.npz").read_bytes() == default_model_path().read_bytes()
