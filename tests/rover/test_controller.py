@@ -138,6 +138,17 @@ def test_bad_shapes_and_preferences_raise():
         ctrl.act(np.zeros(2), "X")
 
 
+def test_overflowing_states_raise_instead_of_acting():
+    ctrl = Controller.from_preset("full_lap")
+    with np.errstate(over="ignore", invalid="ignore"):
+        with pytest.raises(ValueError, match="overflow"):
+            ctrl.act(np.array([1e300, 0.0]), "F")
+        with pytest.raises(ValueError, match="overflow"):
+            ctrl.act_batch(np.array([[1e300, 0.0]]), "F")
+        with pytest.raises(ValueError):
+            ctrl.policy(np.array([1e300, 0.0]), "F")
+
+
 def test_extreme_states_never_give_nan():
     ctrl = Controller.from_preset("full_lap")
     for x in [(5.0, 3.0), (-50.0, -20.0), (1e3, 0.0)]:

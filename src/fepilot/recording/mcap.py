@@ -26,7 +26,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-import cv2
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
@@ -185,7 +184,7 @@ class McapLog:
         self.flush_interval_s = float(flush_interval_s)
         self.jpeg_quality = int(jpeg_quality)
         self._lock = threading.Lock()
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._file: IO[bytes] = open(self.path, "wb")
         self._writer = Writer(self._file, compression=_COMPRESSIONS[compression])
         self._writer.start(profile="", library="fepilot")
         self._channels: dict[str, int] = {}
@@ -233,7 +232,9 @@ class McapLog:
         return round(t * 1e9)
 
     # -- records -------------------------------------------------------------------------
-    def lane_pose(self, t: float, d: float, phi: float, *, topic: str = TOPICS["lane_pose"]) -> None:
+    def lane_pose(
+        self, t: float, d: float, phi: float, *, topic: str = TOPICS["lane_pose"]
+    ) -> None:
         """Log a lane pose; non-finite values are stored as null.
 
         ``topic`` lets a simulator log its ground truth next to the estimate
@@ -302,6 +303,8 @@ class McapLog:
         if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
             raise ValueError(f"image must be uint8 (H, W, 3) BGR or (H, W), got {img.dtype} "
                              f"{img.shape}")
+        import cv2  # lazily: a log without images needs no OpenCV
+
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:  # pragma: no cover - OpenCV fails only on empty images
             raise ValueError("JPEG encoding failed")
@@ -324,7 +327,9 @@ class McapLog:
                    "message": str(message), "name": name, "file": "", "line": 0}
         self._write(TOPICS["log"], "foxglove.Log", t, payload)
 
-    def attach(self, t: float, name: str, data: bytes | str, media_type: str = "text/plain") -> None:
+    def attach(
+        self, t: float, name: str, data: bytes | str, media_type: str = "text/plain"
+    ) -> None:
         """Attach a file (e.g. the run's ``config.toml``) to the recording."""
         raw = data.encode() if isinstance(data, str) else bytes(data)
         t_ns = self._time_ns(t)
@@ -373,6 +378,8 @@ class McapLog:
 
 def _policy_png(actions: np.ndarray, probs: np.ndarray, cell_px: int = 12) -> bytes:
     """A PNG heat map of probs over the (v, omega) grid spanned by ``actions`` (M, 2)."""
+    import cv2
+
     v_vals, iv = np.unique(np.round(actions[:, 0], 9), return_inverse=True)
     w_vals, iw = np.unique(np.round(actions[:, 1], 9), return_inverse=True)
     grid = np.full((w_vals.size, v_vals.size), -1.0)

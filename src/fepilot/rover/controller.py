@@ -300,8 +300,10 @@ class Controller:
         d, phi = float(x[0]), float(x[1])
         f = (1.0, d, phi, math.sin(phi), math.cos(phi))
         g = np.array([f[i] * f[j] for i, j in PAIRS])  # the 15 features of quadratic.py
-        logits = self._prior_logits[pref] - self._quadratic.loss(g)
-        return int(np.argmax(logits))
+        loss = self._quadratic.loss(g)
+        if not np.all(np.isfinite(loss)):  # only for absurd states, e.g. d = 1e300
+            raise ValueError(f"loss overflows at state {x.tolist()}: no finite command exists")
+        return int(np.argmax(self._prior_logits[pref] - loss))
 
     def policy_batch(
         self, states: ArrayLike, preferences: Preference | str | Sequence[Preference | str]
@@ -322,7 +324,10 @@ class Controller:
             log_probs = self.log_policy_batch(xs, prefs)
             idx = sample_index(log_probs, rng if rng is not None else self._rng)
         elif self._quadratic is not None:  # argmax needs no normalizer
-            idx = argmax_index(self._prior_rows(prefs) - self._quadratic.loss(state_features(xs)))
+            loss = self._quadratic.loss(state_features(xs))
+            if not np.all(np.isfinite(loss)):
+                raise ValueError("loss overflows for some states: no finite command exists")
+            idx = argmax_index(self._prior_rows(prefs) - loss)
         else:
             idx = argmax_index(self.log_policy_batch(xs, prefs))
         u = self.actions[idx].copy()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from itertools import pairwise
 from typing import Any, Literal, overload
 
 import numpy as np
@@ -186,6 +187,10 @@ class Track:
             p0[i], h0[i] = (x, y), h
             (x, y), h = self._advance(np.array([x, y]), h, self.L[i], self.k[i])
         self.p0, self.h0 = p0, h0
+        self._scalar_pieces = [  # per-piece constants for the scalar fast path of lane_pose
+            (float(p0[i, 0]), float(p0[i, 1]), float(h0[i]), float(self.L[i]), float(self.k[i]))
+            for i in range(len(pieces))
+        ]
         if closed and (math.hypot(x - start[0], y - start[1]) > 1e-9
                        or abs(float(wrap_angle(h - start[2]))) > 1e-9):
             raise ValueError("the pieces of a closed track do not close")
@@ -196,7 +201,8 @@ class Track:
         if k == 0.0:
             return p + t * np.array([math.cos(h), math.sin(h)]), h
         return (
-            p + np.array([math.sin(h + k * t) - math.sin(h), math.cos(h) - math.cos(h + k * t)]) / k,
+            p + np.array([math.sin(h + k * t) - math.sin(h), math.cos(h) - math.cos(h + k * t)])
+            / k,
             h + k * t,
         )
 
@@ -272,7 +278,8 @@ class Track:
 
         The reference is the nearest point of the road centre line (over all pieces at once).
         """
-        scalar = np.ndim(x) == 0 and np.ndim(y) == 0 and np.ndim(theta) == 0
+        if np.ndim(x) == 0 and np.ndim(y) == 0 and np.ndim(theta) == 0:
+            return self._lane_pose_scalar(float(x), float(y), float(theta))
         x, y, theta = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (x, y, theta)))
         shape = x.shape
         px, py = x.reshape(-1, 1), y.reshape(-1, 1)  # (N, 1) against pieces (S,)
@@ -301,11 +308,35 @@ class Track:
         curvature = kj / (1.0 - off * kj)  # curvature of the parallel curve at offset `off`
         segment = np.where(kj == 0.0, "straight", "curve")
         s = self.s0[j] + tj
-        if scalar:
-            return LanePose(float(d[0]), float(phi[0]), float(curvature[0]), str(segment[0]),
-                            float(s[0]), int(j[0]))
         return LanePose(d.reshape(shape), phi.reshape(shape), curvature.reshape(shape),
                         segment.reshape(shape), s.reshape(shape), j.reshape(shape))
+
+    def _lane_pose_scalar(self, x: float, y: float, theta: float) -> LanePose:
+        # The same construction as the array path, for one pose in plain floats: the control
+        # loop calls it every period, where numpy's per-call overhead dominates.
+        best = (math.inf, 0, 0.0, 0.0, 0.0, 0.0)
+        for i, (x0, y0, h0, L, k) in enumerate(self._scalar_pieces):
+            if k == 0.0:
+                t = min(max((x - x0) * math.cos(h0) + (y - y0) * math.sin(h0), 0.0), L)
+                h, fx, fy = h0, x0 + t * math.cos(h0), y0 + t * math.sin(h0)
+            else:
+                cx, cy = x0 - math.sin(h0) / k, y0 + math.cos(h0) / k
+                a = math.atan2(y - cy, x - cx) - math.atan2(y0 - cy, x0 - cx)
+                a = (math.copysign(1.0, k) * a + math.pi) % (2 * math.pi) - math.pi
+                t = min(max(a / abs(k), 0.0), L)
+                h = h0 + k * t
+                fx = x0 + (math.sin(h) - math.sin(h0)) / k
+                fy = y0 + (math.cos(h0) - math.cos(h)) / k
+            dist2 = (x - fx) ** 2 + (y - fy) ** 2
+            if dist2 < best[0]:
+                best = (dist2, i, t, h, fx, fy)
+        _, j, t, h, fx, fy = best
+        k = self._scalar_pieces[j][4]
+        off = self.geometry.lane_offset
+        e = -(x - fx) * math.sin(h) + (y - fy) * math.cos(h)
+        phi = (theta - h + math.pi) % (2 * math.pi) - math.pi
+        return LanePose(e - off, phi, k / (1.0 - off * k), "straight" if k == 0.0 else "curve",
+                        float(self.s0[j]) + t, j)
 
     # ------------------------------------------------------------------ drawing
     def markings(self) -> list[Marking]:
@@ -325,7 +356,7 @@ class Track:
         for s_a in np.arange(0.0, self.length, period):
             s_b = min(s_a + g.dash_on, self.length)
             cuts = [s_a, *[b for b in self.s0 if s_a < b < s_b], s_b]
-            for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+            for lo, hi in pairwise(cuts):
                 out += self._band(lo, hi, -0.5 * g.yellow_width, 0.5 * g.yellow_width, "yellow")
         return out
 
@@ -333,7 +364,8 @@ class Track:
               color: Literal["white", "yellow"]) -> list[Marking]:
         i = int(np.clip(np.searchsorted(self.s0, 0.5 * (s_a + s_b), side="right") - 1,
                         0, len(self.L) - 1))
-        n = 1 if self.k[i] == 0.0 else max(1, math.ceil(abs(self.k[i]) * (s_b - s_a) / ARC_PIECE_RAD))
+        turn = abs(self.k[i]) * (s_b - s_a)  # angle swept by the band, rad
+        n = 1 if self.k[i] == 0.0 else max(1, math.ceil(turn / ARC_PIECE_RAD))
         s = np.linspace(s_a, s_b, n + 1)  # all inside piece i: no wrap at the seam
         right = self._point_in_piece(i, s, e_lo)
         left = self._point_in_piece(i, s, e_hi)
@@ -349,7 +381,8 @@ class Track:
             dx, dy = t * math.cos(h0), t * math.sin(h0)
         else:
             dx, dy = (np.sin(h) - math.sin(h0)) / k, (math.cos(h0) - np.cos(h)) / k
-        return np.stack([self.p0[i, 0] + dx - e * np.sin(h), self.p0[i, 1] + dy + e * np.cos(h)], -1)
+        return np.stack([self.p0[i, 0] + dx - e * np.sin(h), self.p0[i, 1] + dy + e * np.cos(h)],
+                        -1)
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) over all markings, m."""

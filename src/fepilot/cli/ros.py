@@ -1,0 +1,78 @@
+"""``fepilot ros``: the ROS 1 node that drives a real Duckiebot (replaces its lane controller)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from fepilot.rover.params import preset_names
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
+    p = sub.add_parser(
+        "ros",
+        help="run the ROS node on a Duckiebot (lane pose + gestures -> car_cmd)",
+        description="Subscribe to /NAME/lane_filter_node/lane_pose and /gesture_command, publish "
+        "the integrated policy's command on /NAME/joy_mapper_node/car_cmd at the control rate "
+        "and the barrier on /NAME/led_emitter_node/led_pattern. Needs rospy (Debian's "
+        "python3-rospy or a ROS Noetic setup) and a running ROS master (ROS_MASTER_URI). "
+        "SIGINT/SIGTERM publish zero velocity several times, then exit.",
+    )
+    p.add_argument("--robot", required=True, metavar="NAME",
+                   help="the Duckiebot's name (ROS namespace of its nodes)")
+    p.add_argument("--preset", default="full_lap",
+                   help=f"parameter preset ({', '.join(preset_names())}) or a TOML file "
+                   "(default full_lap)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a parameter, e.g. --set sampler=random (repeatable)")
+    p.add_argument("--link-port", type=int, default=None, metavar="PORT",
+                   help="also run the TCP link server for gesture programs (5005: the authors' "
+                   "port; 0: any free port); default: no link server")
+    p.add_argument("--link-host", default="127.0.0.1", metavar="HOST",
+                   help="address of the link server (default 127.0.0.1; 0.0.0.0 to accept the "
+                   "operator's laptop)")
+    p.add_argument("--link-token", default=None, metavar="SECRET",
+                   help="shared secret of the link's JSON protocol (refuses the byte protocol)")
+    p.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                   help="write an MCAP recording (lane pose, preference, command, policy)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="write config.toml and log.csv (the authors' columns) into DIR")
+    p.add_argument("--pose-timeout", type=float, default=0.5, metavar="S",
+                   help="stop when no finite lane pose arrived for S seconds (default 0.5)")
+    p.add_argument("--gesture-timeout", type=float, default=1.0, metavar="S",
+                   help="apply the safe mode when the gesture driver is silent for S seconds "
+                   "(default 1)")
+    p.add_argument("--safe-mode", choices=["stop", "agent"], default="stop",
+                   help="without a gesture driver: stop (default) or let the agent follow the "
+                   "lane on its own")
+    p.add_argument("--gesture-topic", default="/gesture_command", metavar="TOPIC",
+                   help="std_msgs/String topic of the gestures (default /gesture_command)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop by itself after S seconds (default: run until SIGINT)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the random sampler")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fepilot.cli.policy import parse_overrides
+    from fepilot.ros.loop import NodeConfig
+    from fepilot.ros.node import NodeOptions, run_node
+    from fepilot.ros.rosenv import RosUnavailableError
+    from fepilot.rover.controller import Controller
+
+    config = NodeConfig(robot=args.robot, pose_timeout_s=args.pose_timeout,
+                        gesture_timeout_s=args.gesture_timeout, safe_mode=args.safe_mode,
+                        gesture_topic=args.gesture_topic)
+    if args.duration is not None and not args.duration > 0:
+        raise ValueError(f"--duration must be > 0, got {args.duration}")
+    controller = Controller.from_preset(args.preset, seed=args.seed,
+                                        **parse_overrides(args.set))
+    options = NodeOptions(link_host=args.link_host, link_port=args.link_port,
+                          link_token=args.link_token, mcap_path=args.mcap, out_dir=args.out,
+                          seed=args.seed, duration_s=args.duration)
+    try:
+        return run_node(config, controller, options)
+    except RosUnavailableError as exc:
+        print(f"fepilot ros: error: {exc}", file=sys.stderr)
+        return 3

@@ -1,0 +1,213 @@
+"""The closed loop of the paper's experiments: sensor -> controller -> vehicle, one run at a time.
+
+Per control period k (t = k dt): the sensor estimates (d, phi) from the simulated world, the
+scripted operator gives the preference in force, the controller picks (v, omega) and the
+vehicle holds it for dt. The controller sees only the estimate and the preference; the ground
+truth is recomputed from the logged poses after the run (one vectorized ``lane_pose`` call).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fepilot.experiments.sensors import LaneSensor, TruthSensor
+from fepilot.human.scripted import Schedule
+from fepilot.rover.controller import Controller
+from fepilot.rover.preferences import Preference
+from fepilot.sim.track import Track, TrackGeometry
+from fepilot.sim.vehicle import SensingNoise, Vehicle, VehicleConfig
+
+Kind = Literal["straight", "lap"]
+KINDS: tuple[str, ...] = ("straight", "lap")
+#: The paper's presets and shipped scenarios for each experiment.
+DEFAULT_PRESET: dict[str, str] = {"straight": "straight", "lap": "full_lap"}
+#: A testbed with a little noise: lane-filter-like sensing, wheel speed jitter.
+REALISTIC_SENSING = SensingNoise(d_std=0.01, phi_std=0.05)
+REALISTIC_VEHICLE = VehicleConfig(wheel_noise_std=0.01)
+
+
+@dataclass(frozen=True)
+class Testbed:
+    """The simulated world of a run (independent of the controller's parameters).
+
+    Attributes
+    ----------
+    vehicle : VehicleConfig
+    sensing : SensingNoise
+    geometry : TrackGeometry
+    clockwise : bool
+        Drive the loop clockwise (right lane on the inside).
+    start_d, start_phi : float
+        Initial lane pose, m and rad.
+    """
+
+    __test__ = False  # not a pytest test class, despite its name
+
+    vehicle: VehicleConfig = REALISTIC_VEHICLE
+    sensing: SensingNoise = REALISTIC_SENSING
+    geometry: TrackGeometry = field(default_factory=TrackGeometry)
+    clockwise: bool = False
+    start_d: float = 0.0
+    start_phi: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("start_d", "start_phi"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"Testbed.{name} must be finite")
+
+    @classmethod
+    def ideal(cls) -> Testbed:
+        """No noise, no trim, no delay."""
+        return cls(vehicle=VehicleConfig(), sensing=SensingNoise())
+
+    def track(self, kind: Kind, duration: float, v_max: float) -> Track:
+        """The loop, or a straight road long enough for ``duration`` at ``v_max``."""
+        if kind == "lap":
+            return Track.loop(self.geometry, clockwise=self.clockwise)
+        return Track.straight(1.2 * v_max * duration + 1.0, self.geometry)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Nested plain data (for config.toml)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["vehicle"], out["sensing"] = asdict(self.vehicle), asdict(self.sensing)
+        out["geometry"] = asdict(self.geometry)
+        out["geometry"]["outer_size"] = list(self.geometry.outer_size)
+        return out
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced: per-step arrays (length K) and the fine sub-step path.
+
+    Attributes
+    ----------
+    arrays : dict of str to array (K,)
+        The RunLog columns (``time, step, d, phi, gesture_v, ...``) plus ``s`` (unwrapped
+        progress along the road centre line, m) and ``confidence``.
+    path : array (K * n_sub + 1, 3)
+        Poses (x, y, theta) at every integration sub-step.
+    path_d : array (K * n_sub + 1,)
+        True d along ``path``.
+    track, schedule, controller, testbed, kind, seed, duration
+        What the run used.
+    """
+
+    arrays: dict[str, NDArray[Any]]
+    path: NDArray[np.float64]
+    path_d: NDArray[np.float64]
+    track: Track
+    schedule: Schedule
+    controller: Controller
+    testbed: Testbed
+    kind: str
+    seed: int
+    duration: float
+    perception: str = "truth"
+    invalid_measurements: int = 0
+
+    def __len__(self) -> int:
+        return int(self.arrays["time"].shape[0])
+
+
+def run_experiment(
+    controller: Controller,
+    schedule: Schedule,
+    *,
+    kind: Kind = "lap",
+    duration: float = 60.0,
+    seed: int = 0,
+    testbed: Testbed | None = None,
+    sensor: LaneSensor | None = None,
+    track: Track | None = None,
+) -> RunResult:
+    """Run the closed loop for ``duration`` seconds.
+
+    Parameters
+    ----------
+    controller : Controller
+    schedule : Schedule
+        The scripted operator's preferences.
+    kind : "straight" or "lap"
+    duration : float
+        Simulated time, s (rounded down to whole control periods).
+    seed : int
+        Seeds every random draw of the run (noise, random sampler).
+    testbed : Testbed, optional
+        Default: ``Testbed()`` (a little sensing and actuation noise).
+    sensor : LaneSensor, optional
+        Default: ``TruthSensor(testbed.sensing)``.
+    track : Track, optional
+        Default: ``testbed.track(kind, ...)``.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be positive, got {duration!r}")
+    tb = testbed or Testbed()
+    p = controller.params
+    if abs(tb.vehicle.period - p.dt) > 1e-9:
+        raise ValueError(f"vehicle period {tb.vehicle.period} s differs from the controller's "
+                         f"dt {p.dt} s")
+    trk = track or tb.track(kind, duration, p.v_max)
+    sen = sensor or TruthSensor(tb.sensing)
+    sen.reset()
+    rng = np.random.default_rng(seed)
+    sense_rng, act_rng, policy_rng = rng.spawn(3)
+    vehicle = Vehicle(tb.vehicle, trk.pose_at(0.0, tb.start_d, tb.start_phi), act_rng)
+    K = math.floor(duration / p.dt + 1e-9)
+    rows: list[tuple[float, ...]] = []  # time d phi gesture_v gesture_omega v omega barrier conf
+    poses: list[tuple[float, float, float]] = []
+    prefs: list[str] = []
+    path = [vehicle.path[:1]]
+    x_est = np.zeros(2)  # held estimate when the sensor has none
+    invalid = 0
+    command = (0.0, 0.0)
+    u_ref_of = {pr: controller.u_ref(pr) for pr in Preference}
+    for k in range(K):
+        t = k * p.dt
+        pose = vehicle.pose
+        d, phi, conf = sen.measure(trk, pose, sense_rng, t=t, command=command)
+        if math.isfinite(d) and math.isfinite(phi):
+            x_est = np.array([d, phi])
+        else:
+            invalid += 1  # no estimate: hold the last valid one
+        pref = schedule.at(t)
+        v, omega = controller.act(x_est, pref, policy_rng)
+        barrier = controller.barrier(x_est, pref, (v, omega))
+        g = u_ref_of[pref]
+        rows.append((t, float(x_est[0]), float(x_est[1]), float(g[0]), float(g[1]), v, omega,
+                     float(barrier), math.nan if conf is None else float(conf)))
+        poses.append(pose)
+        prefs.append(pref.value)
+        command = (v, omega)
+        vehicle.step(v, omega)
+        path.append(vehicle.path[1:])
+    num = np.array(rows, dtype=np.float64).reshape(K, 9)
+    pose_arr = np.array(poses, dtype=np.float64).reshape(K, 3)
+    fine = np.concatenate(path)
+    truth = trk.lane_pose(pose_arr[:, 0], pose_arr[:, 1], pose_arr[:, 2])
+    fine_truth = trk.lane_pose(fine[:, 0], fine[:, 1], fine[:, 2])
+    s = truth.s.astype(np.float64)
+    if trk.closed and K > 1:  # unwrap the station across the lap seam
+        ds = np.diff(s)
+        ds -= trk.length * np.round(ds / trk.length)
+        s = np.concatenate([[s[0]], s[0] + np.cumsum(ds)])
+    arrays: dict[str, NDArray[Any]] = {
+        "time": num[:, 0], "step": np.arange(K), "d": num[:, 1], "phi": num[:, 2],
+        "gesture_v": num[:, 3], "gesture_omega": num[:, 4], "chosen_v": num[:, 5],
+        "chosen_omega": num[:, 6], "barrier": num[:, 7].astype(bool),
+        "preference": np.array(prefs, dtype=str), "segment": np.asarray(truth.segment, dtype=str),
+        "curvature": np.asarray(truth.curvature, dtype=np.float64),
+        "x": pose_arr[:, 0], "y": pose_arr[:, 1], "theta": pose_arr[:, 2],
+        "d_true": np.asarray(truth.d, dtype=np.float64),
+        "phi_true": np.asarray(truth.phi, dtype=np.float64),
+        "s": s, "confidence": num[:, 8],
+    }
+    return RunResult(arrays, fine, np.asarray(fine_truth.d, dtype=np.float64), trk, schedule,
+                     controller, tb, kind, seed, K * p.dt, getattr(sen, "name", "custom"),
+                     invalid)

@@ -1,0 +1,210 @@
+"""The rospy glue of fepilot's Duckiebot node: topics in, topics out, a 5 Hz loop.
+
+It subscribes to ``/NAME/lane_filter_node/lane_pose`` (duckietown_msgs/LanePose) and
+``/gesture_command`` (std_msgs/String), publishes ``/NAME/joy_mapper_node/car_cmd``
+(duckietown_msgs/Twist2DStamped) once per control period and the LED pattern on
+``/NAME/led_emitter_node/led_pattern`` (red while the barrier is active, as in the authors' node),
+and optionally runs the TCP link server of :mod:`fepilot.link.server`. All decisions are made by
+:class:`fepilot.ros.loop.DriveLoop`; this module only converts messages.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from fepilot.link.inbox import PreferenceInbox
+from fepilot.link.server import LinkServer
+from fepilot.recording.csvlog import RunLog
+from fepilot.recording.mcap import McapLog
+from fepilot.ros.loop import CSV_EXTRA_COLUMNS, LED_BARRIER, LED_NORMAL, DriveLoop, NodeConfig, Step
+from fepilot.ros.messages import duckietown_msgs
+from fepilot.ros.rosenv import RosUnavailableError, import_ros_module, import_rospy
+from fepilot.rover.controller import Controller
+
+__all__ = ["LED_PATTERNS", "NodeOptions", "run_node"]
+
+#: Colours of the five Duckiebot LEDs (front-left, rear-left, top, rear-right, front-right).
+LED_PATTERNS: dict[str, tuple[str, ...]] = {
+    LED_NORMAL: ("white", "red", "white", "red", "white"),  # Duckietown's CAR_DRIVING
+    LED_BARRIER: ("red",) * 5,  # the authors: red while the barrier is active
+}
+_RGBA: dict[str, tuple[float, float, float, float]] = {
+    "white": (1.0, 1.0, 1.0, 1.0),
+    "red": (1.0, 0.0, 0.0, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    """Run options of the node beyond :class:`NodeConfig`.
+
+    Attributes
+    ----------
+    link_host, link_port : str, int or None
+        Run the TCP link server on this address (``link_port=None``: no server).
+    link_token : str or None
+        Shared secret of the link's JSON protocol.
+    mcap_path : Path or None
+        Write an MCAP recording here.
+    out_dir : Path or None
+        Write ``config.toml`` and ``log.csv`` here.
+    seed : int or None
+        Seed of the sampler's generator (``sampler = "random"``).
+    duration_s : float or None
+        Stop by itself after this long (s); None runs until SIGINT/SIGTERM.
+    """
+
+    link_host: str = "127.0.0.1"
+    link_port: int | None = None
+    link_token: str | None = None
+    mcap_path: Path | None = None
+    out_dir: Path | None = None
+    seed: int | None = None
+    duration_s: float | None = None
+
+
+def _say(text: str) -> None:
+    print(f"fepilot ros: {text}", flush=True)
+
+
+def _led_message(msgs: Any, color_rgba: Any, pattern: str, stamp: Any) -> Any:
+    colors = LED_PATTERNS[pattern]
+    msg = msgs.LEDPattern()
+    msg.header.stamp = stamp
+    msg.color_list = list(colors)
+    msg.rgb_vals = [color_rgba(*_RGBA[c]) for c in colors]
+    msg.color_mask = [1] * len(colors)
+    msg.frequency = 0.0
+    msg.frequency_mask = [0] * len(colors)
+    return msg
+
+
+def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -> int:
+    """Run the node until SIGINT/SIGTERM (or ``options.duration_s``); returns an exit code.
+
+    On the way out it publishes ``config.shutdown_stops`` zero commands, spaced by
+    ``config.shutdown_interval_s``, then closes the logs.
+
+    Raises
+    ------
+    RosUnavailableError
+        If rospy cannot be imported or no ROS master answers.
+    """
+    rospy = import_rospy()
+    rosgraph = import_ros_module("rosgraph")
+    std_msgs = import_ros_module("std_msgs.msg")
+    msgs = duckietown_msgs()
+    if not rosgraph.is_master_online():
+        raise RosUnavailableError(
+            f"no ROS master answers at {rosgraph.get_master_uri()} (start roscore, or set "
+            "ROS_MASTER_URI to the robot's master, e.g. http://ROBOT.local:11311)")
+
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    mcap = csv = server = None
+    try:
+        if options.mcap_path is not None:
+            mcap = McapLog(options.mcap_path, metadata={"robot": config.robot, "node": "ros"})
+            mcap.attach(time.time(), "config.toml", controller.params.to_toml())
+        if options.out_dir is not None:
+            out = Path(options.out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "config.toml").write_text(controller.params.to_toml(), encoding="utf-8")
+            csv = RunLog(out / "log.csv", extra_columns=CSV_EXTRA_COLUMNS)
+        inbox = PreferenceInbox(config.gesture_timeout_s, config.safe_mode)
+        loop = DriveLoop(controller, config, inbox, np.random.default_rng(options.seed),
+                         mcap=mcap, csv=csv)
+
+        rospy.init_node(config.node_name, anonymous=False, disable_signals=True)
+        pub_cmd = rospy.Publisher(config.car_cmd_topic, msgs.Twist2DStamped, queue_size=1)
+        pub_led = rospy.Publisher(config.led_topic, msgs.LEDPattern, queue_size=1, latch=True)
+
+        def _on_pose(msg: Any) -> None:
+            loop.on_lane_pose(msg.d, msg.phi)
+
+        def _on_gesture(msg: Any) -> None:
+            loop.on_gesture(msg.data, source="ros:" + config.gesture_topic)
+
+        rospy.Subscriber(config.lane_pose_topic, msgs.LanePose, _on_pose, queue_size=1)
+        rospy.Subscriber(config.gesture_topic, std_msgs.String, _on_gesture, queue_size=10)
+        if options.link_port is not None:
+            server = LinkServer(inbox, host=options.link_host, port=options.link_port,
+                                token=options.link_token).start()
+            _say(f"link server listening on {options.link_host}:{server.port}")
+
+        def publish(step: Step) -> None:
+            cmd = msgs.Twist2DStamped()
+            cmd.header.stamp = rospy.Time.now()
+            cmd.v, cmd.omega = step.v, step.omega
+            pub_cmd.publish(cmd)
+            pattern = loop.led_change(step)
+            if pattern is not None:
+                pub_led.publish(_led_message(msgs, std_msgs.ColorRGBA, pattern, cmd.header.stamp))
+
+        halt_lock = threading.Lock()
+        halted = threading.Event()
+
+        def drive(step: Step) -> None:
+            with halt_lock:
+                if not halted.is_set():
+                    publish(step)
+
+        def halt() -> None:
+            """Zero velocity, several times; once, from whichever path stops the node first."""
+            stop.set()
+            with halt_lock:
+                if halted.is_set():
+                    return
+                halted.set()
+                _say("stopping: publishing zero velocity")
+                for step in loop.shutdown_steps():
+                    publish(step)
+                    time.sleep(config.shutdown_interval_s)
+                time.sleep(0.2)  # let the last messages leave before the connections close
+
+        # rospy runs this before closing the publishers when the node is shut down from outside
+        # (rosnode kill, a second node of the same name, the master going down).
+        rospy.on_shutdown(halt)
+        _say(f"ready: {config.lane_pose_topic} -> {config.car_cmd_topic} "
+             f"(preset M={controller.M}, dt={controller.params.dt} s)")
+        period = float(controller.params.dt)
+        t_start = next_t = time.monotonic()
+        try:
+            while not stop.is_set() and not rospy.is_shutdown():
+                drive(loop.step())
+                if (options.duration_s is not None
+                        and time.monotonic() - t_start >= options.duration_s):
+                    break
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay < 0:  # overran: keep the period, drop the missed ticks
+                    next_t = time.monotonic()
+                    delay = 0.0
+                stop.wait(delay)
+        finally:  # also on an error: the robot must not keep its last command
+            halt()
+        return 0
+    finally:
+        if server is not None:
+            server.stop()
+        if mcap is not None:
+            mcap.close()
+        if csv is not None:
+            csv.close()
+        if "rospy" in sys.modules:
+            sys.modules["rospy"].signal_shutdown("fepilot node stopped")
+        for s, h in old_handlers.items():
+            signal.signal(s, h)

@@ -1,0 +1,198 @@
+"""The node's control loop and safety rules, without ROS (explicit times, real controller)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fepilot import Controller
+from fepilot.recording.csvlog import RunLog, read_log
+from fepilot.recording.mcap import TOPICS, McapLog, read_messages
+from fepilot.ros.loop import CSV_EXTRA_COLUMNS, LED_BARRIER, LED_NORMAL, DriveLoop, NodeConfig
+from fepilot.rover.preferences import Preference
+
+
+@pytest.fixture(scope="module")
+def ctrl() -> Controller:
+    return Controller.from_preset("full_lap")
+
+
+@pytest.fixture(scope="module")
+def oracle() -> Controller:
+    """A second, independent controller instance to compute expected commands."""
+    return Controller.from_preset("full_lap")
+
+
+def _loop(ctrl: Controller, **cfg: object) -> DriveLoop:
+    return DriveLoop(ctrl, NodeConfig(robot="testbot", **cfg), clock=lambda: 0.0)  # type: ignore[arg-type]
+
+
+def test_topics_follow_the_duckietown_names() -> None:
+    c = NodeConfig(robot="duckie7")
+    assert c.lane_pose_topic == "/duckie7/lane_filter_node/lane_pose"
+    assert c.car_cmd_topic == "/duckie7/joy_mapper_node/car_cmd"
+    assert c.led_topic == "/duckie7/led_emitter_node/led_pattern"
+    assert c.gesture_topic == "/gesture_command"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"robot": "7up"}, "robot name"),
+        ({"robot": "a/b"}, "robot name"),
+        ({"robot": "bot", "pose_timeout_s": 0.0}, "pose_timeout_s"),
+        ({"robot": "bot", "pose_timeout_s": float("nan")}, "pose_timeout_s"),
+        ({"robot": "bot", "safe_mode": "panic"}, "safe_mode"),
+        ({"robot": "bot", "shutdown_stops": 0}, "shutdown_stops"),
+        ({"robot": "bot", "gesture_topic": "no spaces"}, "gesture_topic"),
+    ],
+)
+def test_config_rejects_bad_values(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        NodeConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_config_rejects_unknown_keys() -> None:
+    with pytest.raises(TypeError, match="pose_timeout"):
+        NodeConfig(robot="bot", pose_timeout=1.0)  # type: ignore[call-arg]
+
+
+def test_no_pose_gives_zero(ctrl: Controller) -> None:
+    loop = _loop(ctrl)
+    loop.on_gesture("F", now=0.0)
+    s = loop.step(now=0.1)
+    assert (s.v, s.omega, s.reason) == (0.0, 0.0, "no_pose")
+
+
+@pytest.mark.parametrize("gesture", ["F", "L", "R", "forward", ""])
+def test_command_is_the_controllers_action(ctrl: Controller, oracle: Controller,
+                                           gesture: str) -> None:
+    loop = _loop(ctrl)
+    x = (0.03, -0.1)
+    loop.on_gesture(gesture, now=0.0)
+    loop.on_lane_pose(*x, now=0.05)
+    s = loop.step(now=0.2)
+    pref = Preference.parse(gesture)
+    assert s.preference is pref
+    assert (s.v, s.omega) == oracle.act(np.array(x), pref)
+    assert s.barrier == oracle.barrier(np.array(x), pref)
+    assert s.reason == "control"
+
+
+def test_stop_and_unknown_gesture_give_exact_zero(ctrl: Controller) -> None:
+    loop = _loop(ctrl)
+    loop.on_lane_pose(0.0, 0.0, now=0.0)
+    loop.on_gesture("S", now=0.0)
+    assert (loop.step(now=0.1).v, loop.step(now=0.1).omega) == (0.0, 0.0)
+    assert loop.on_gesture("jump", now=0.2) is Preference.STOP  # the authors: unknown -> Stop
+    s = loop.step(now=0.3)
+    assert (s.v, s.omega, s.reason) == (0.0, 0.0, "stop")
+    assert loop.gestures_unknown == 1
+
+
+def test_pose_timeout_stops_the_robot(ctrl: Controller) -> None:
+    loop = _loop(ctrl, pose_timeout_s=0.5)
+    loop.on_gesture("F", now=0.0)
+    loop.on_lane_pose(0.0, 0.0, now=0.0)
+    loop.on_gesture("F", now=0.45)
+    assert loop.step(now=0.5).moving  # age 0.5 s: still fresh
+    loop.on_gesture("F", now=0.55)
+    s = loop.step(now=0.6)
+    assert (s.v, s.omega, s.reason) == (0.0, 0.0, "stale_pose")
+    assert s.pose is None and s.pose_age_s == pytest.approx(0.6)
+    loop.on_lane_pose(0.0, 0.0, now=0.7)  # a fresh pose resumes control
+    assert loop.step(now=0.8).moving
+
+
+def test_nan_pose_never_reaches_the_controller(ctrl: Controller) -> None:
+    loop = _loop(ctrl, pose_timeout_s=0.5)
+    loop.on_gesture("F", now=0.0)
+    loop.on_lane_pose(0.01, 0.0, now=0.0)
+    assert not loop.on_lane_pose(float("nan"), 0.0, now=0.1)
+    assert not loop.on_lane_pose(0.0, float("inf"), now=0.2)
+    assert not loop.on_lane_pose(3.0, 0.0, now=0.2)  # 3 m off the lane: implausible
+    s = loop.step(now=0.3)  # still driven by the last finite pose
+    assert s.pose == (0.01, 0.0) and s.moving
+    for k in range(4, 10):  # only NaN poses from now on: the timeout applies
+        loop.on_lane_pose(float("nan"), float("nan"), now=0.1 * k)
+        loop.on_gesture("F", now=0.1 * k)
+    s = loop.step(now=0.9)
+    assert (s.v, s.omega, s.reason) == (0.0, 0.0, "stale_pose")
+    assert loop.poses_rejected == 9 and loop.poses_accepted == 1
+
+
+@settings(max_examples=150, deadline=None)
+@given(d=st.floats(allow_nan=True, allow_infinity=True),
+       phi=st.floats(allow_nan=True, allow_infinity=True),
+       gesture=st.sampled_from(["F", "L", "R", "S", "", "?"]))
+def test_any_pose_gives_a_finite_command(d: float, phi: float, gesture: str) -> None:
+    loop = DriveLoop(_CTRL, NodeConfig(robot="bot"), clock=lambda: 0.0)
+    loop.on_gesture(gesture, now=0.0)
+    accepted = loop.on_lane_pose(d, phi, now=0.0)
+    assert accepted == (abs(d) <= 0.5 and abs(phi) <= math.pi)
+    s = loop.step(now=0.1)
+    if not accepted:
+        assert (s.v, s.omega, s.reason) == (0.0, 0.0, "no_pose")
+    assert math.isfinite(s.v) and math.isfinite(s.omega)
+    assert abs(s.v) <= _CTRL.params.v_max + 1e-12
+    assert abs(s.omega) <= _CTRL.params.omega_max + 1e-12
+
+
+_CTRL = Controller.from_preset("full_lap")
+
+
+def test_silent_driver_falls_back_to_the_safe_mode(ctrl: Controller) -> None:
+    loop = _loop(ctrl, gesture_timeout_s=1.0)
+    loop.on_gesture("F", now=0.0)
+    for k in range(1, 15):
+        loop.on_lane_pose(0.0, 0.0, now=0.1 * k)
+    s = loop.step(now=1.4)
+    assert s.preference is Preference.STOP and not s.moving
+    agent = _loop(ctrl, gesture_timeout_s=1.0, safe_mode="agent")
+    agent.on_lane_pose(0.0, 0.0, now=1.35)
+    s = agent.step(now=1.4)  # no driver at all: the agent follows the lane by itself
+    assert s.preference is Preference.NONE and s.moving
+
+
+def test_leds_follow_the_barrier(ctrl: Controller, oracle: Controller) -> None:
+    loop = _loop(ctrl)
+    loop.on_gesture("L", now=0.0)
+    loop.on_lane_pose(0.0, 0.0, now=0.0)
+    s = loop.step(now=0.1)
+    assert loop.led_change(s) == LED_NORMAL and loop.led_change(s) is None
+    x = (0.095, 0.3)  # near the left line, turning further left
+    assert oracle.barrier(np.array(x), Preference.LEFT)
+    loop.on_lane_pose(*x, now=0.2)
+    s = loop.step(now=0.3)
+    assert s.barrier and loop.led_change(s) == LED_BARRIER
+    stops = loop.shutdown_steps(now=0.4)
+    assert len(stops) == 5 and all(not t.moving and t.reason == "shutdown" for t in stops)
+    assert loop.led_change(stops[-1]) == LED_NORMAL
+
+
+def test_logs_record_every_step(ctrl: Controller, tmp_path: Path) -> None:
+    mcap = McapLog(tmp_path / "node.mcap")
+    csv = RunLog(tmp_path / "log.csv", extra_columns=CSV_EXTRA_COLUMNS)
+    loop = DriveLoop(ctrl, NodeConfig(robot="bot"), mcap=mcap, csv=csv, clock=lambda: 0.0)
+    loop.on_gesture("F", now=0.0)
+    loop.on_lane_pose(0.02, 0.05, now=0.0)
+    loop.on_lane_pose(float("nan"), 0.0, now=0.1)
+    steps = [loop.step(now=0.2 * k) for k in range(1, 6)]  # poses age 0.2 .. 1.0 s
+    steps += loop.shutdown_steps(now=1.2)
+    mcap.close()
+    csv.close()
+    table = read_log(tmp_path / "log.csv")
+    assert len(table["step"]) == 6  # five steps and one shutdown row
+    assert list(table["chosen_v"][:5]) == [s.v for s in steps[:5]]
+    assert math.isnan(table["d"][-1]) and table["d"][0] == pytest.approx(0.02)
+    msgs = list(read_messages(tmp_path / "node.mcap"))
+    cmds = [m.data for m in msgs if m.topic == TOPICS["command"]]
+    assert [c["v"] for c in cmds] == [s.v for s in steps[:5]] + [0.0]
+    assert [m.data["d"] for m in msgs if m.topic == TOPICS["lane_pose"]] == [0.02, None]
+    assert sum(m.topic == TOPICS["policy"] for m in msgs) == 2  # the steps with a fresh pose
+    assert any("stale_pose" in m.data["message"] for m in msgs if m.topic == TOPICS["log"])
