@@ -1,0 +1,78 @@
+"""Time rendering + lane-pose estimation of a 640 x 480 frame on one core.
+
+Baseline for comparison: a naive renderer that projects every pixel with numpy (no
+precomputed rays, no cv2.remap). Prints medians (ms) and the ratio.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from fepilot.perception.estimator import LanePoseEstimator
+from fepilot.sim.camera import Camera, Effects
+from fepilot.sim.track import Track
+
+
+def median_ms(fn, n: int = 200) -> float:  # type: ignore[no-untyped-def]
+    fn()
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts) * 1e3)
+
+
+def time_camera(tr: Track, poses: list, cam: Camera, effects: bool) -> tuple[float, float]:
+    """Median render and render+estimate times (ms) over poses around the lap."""
+    est = LanePoseEstimator(cam.calibration)
+    rng = np.random.default_rng(0) if effects else None
+    i = [0]
+
+    def pose() -> tuple[float, float, float]:
+        i[0] += 1
+        return poses[i[0] % len(poses)]
+
+    def render() -> None:
+        cam.render(tr, *pose(), rng)
+
+    def step() -> None:
+        est.process(cam.render(tr, *pose(), rng), 0.05, 0.2, 0.0)
+
+    return median_ms(render), median_ms(step)
+
+
+def main() -> None:
+    cv2.setNumThreads(1)
+    tr = Track.loop()
+    poses = [tr.pose_at(s, 0.02, 0.1) for s in np.linspace(0, tr.length, 50, endpoint=False)]
+    for name, cam in (("clean", Camera(effects=Effects.none())), ("effects", Camera())):
+        r, total = time_camera(tr, poses, cam, name == "effects")
+        print(f"{name:8s} render {r:.2f} ms  render+estimate {total:.2f} ms")
+    # baseline: per-frame numpy projection of every pixel + nearest-texel lookup
+    cam = Camera(effects=Effects.none())
+    tex = cam.texture(tr)
+    H, W = 480, 640
+    uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    pix = np.column_stack([uu.ravel(), vv.ravel()])
+    x, y, th = poses[0]
+
+    def naive() -> None:
+        g, _ok = cam.calibration.image_to_ground(pix)
+        wx = np.cos(th) * g[:, 0] - np.sin(th) * g[:, 1] + x
+        wy = np.sin(th) * g[:, 0] + np.cos(th) * g[:, 1] + y
+        res = cam.appearance.texture_res
+        c = np.clip(((wx - tex.x0) / res).astype(int), 0, tex.image.shape[1] - 1)
+        r = np.clip(((tex.y1 - wy) / res).astype(int), 0, tex.image.shape[0] - 1)
+        tex.image[r, c].reshape(H, W, 3)
+
+    fast = median_ms(lambda: cam.render(tr, x, y, th), 100)
+    slow = median_ms(naive, 10)
+    print(f"render: ours {fast:.2f} ms, naive numpy {slow:.2f} ms, speed-up x{slow / fast:.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,306 @@
+"""The onboard camera: a 640 x 480 BGR view of the track from the simulated robot.
+
+The floor (road surface, white outer lines, yellow dashed centre line, the ground beyond the
+road) is rasterized once per track into a top-down texture. Every image pixel's ray is
+intersected with the floor once per camera (through the calibration's distortion and
+image -> ground homography), which gives its ground point in the robot frame; a frame is then
+one affine map of those points to texture coordinates and one ``cv2.remap``. Pixels whose ray
+misses the floor, or meets it beyond ``max_range``, show the background (a wall). Lighting
+(gain, colour cast, offset), blur and sensor noise are applied afterwards.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from fepilot.perception.calibration import CameraCalibration
+
+Range = tuple[float, float]
+BGR = tuple[int, int, int]
+
+
+class _MarkingLike(Protocol):
+    color: str
+    polygon: Any
+
+
+class TrackLike(Protocol):
+    """What the camera needs of a track (``fepilot.sim.track.Track`` provides it)."""
+
+    def markings(self) -> list[Any]: ...
+    def bounds(self) -> tuple[float, float, float, float]: ...
+
+
+def _check_bgr(name: str, value: BGR) -> None:
+    if len(value) != 3 or not all(isinstance(c, int) and 0 <= c <= 255 for c in value):
+        raise ValueError(f"Appearance.{name} must be three integers in [0, 255], got {value!r}")
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """Colours (BGR) and texture settings of the rendered world.
+
+    Attributes
+    ----------
+    road, floor, white, yellow, wall_top, wall_bottom : (int, int, int)
+        Colours of the road surface, the ground beyond the road, the two paints and the
+        background (a vertical gradient from the image top to the horizon).
+    texture_res : float
+        Ground size of one texture pixel, m.
+    road_margin : float
+        The road surface extends this far from the nearest marking, m (covers the lanes).
+    mottle : float
+        Amplitude of the smooth random texture of road and floor, grey levels.
+    max_range : float
+        Floor points farther than this from the robot show the background, m.
+    margin : float
+        Extra floor around the track's bounds inside the texture, m.
+    seed : int
+        Seed of the texture's mottling and of the sensor-noise bank.
+    """
+
+    road: BGR = (46, 44, 42)
+    floor: BGR = (125, 100, 72)
+    white: BGR = (226, 228, 230)
+    yellow: BGR = (30, 196, 238)
+    wall_top: BGR = (168, 160, 150)
+    wall_bottom: BGR = (120, 112, 104)
+    texture_res: float = 0.002
+    road_margin: float = 0.12
+    mottle: float = 5.0
+    max_range: float = 3.0
+    margin: float = 0.6
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("road", "floor", "white", "yellow", "wall_top", "wall_bottom"):
+            _check_bgr(name, getattr(self, name))
+        for name in ("texture_res", "road_margin", "max_range", "margin"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"Appearance.{name} must be positive, got {v!r}")
+        if not (math.isfinite(self.mottle) and self.mottle >= 0):
+            raise ValueError(f"Appearance.mottle must be >= 0, got {self.mottle!r}")
+
+
+@dataclass(frozen=True)
+class Effects:
+    """Ranges (lo, hi) of the per-frame image effects, drawn uniformly when an rng is given.
+
+    Without an rng a frame uses each range's midpoint and no noise.
+
+    Attributes
+    ----------
+    gain : (float, float)
+        Overall brightness factor.
+    cast : float
+        Maximal relative per-channel gain deviation (colour temperature), e.g. 0.08.
+    bias : (float, float)
+        Additive offset, grey levels.
+    blur_sigma : (float, float)
+        Gaussian blur standard deviation, pixels (below 0.1: no blur).
+    noise_sigma : (float, float)
+        Additive Gaussian sensor noise standard deviation, grey levels.
+    """
+
+    gain: Range = (0.6, 1.4)
+    cast: float = 0.08
+    bias: Range = (-12.0, 12.0)
+    blur_sigma: Range = (0.0, 1.2)
+    noise_sigma: Range = (0.0, 6.0)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "cast":
+                if not (math.isfinite(v) and 0 <= v < 0.5):
+                    raise ValueError(f"Effects.cast must be in [0, 0.5), got {v!r}")
+                continue
+            if len(v) != 2 or not all(map(math.isfinite, v)) or v[0] > v[1]:
+                raise ValueError(f"Effects.{f.name} must be a (lo, hi) pair with lo <= hi")
+        if self.gain[0] <= 0 or self.blur_sigma[0] < 0 or self.noise_sigma[0] < 0:
+            raise ValueError("Effects: gain must be > 0, blur and noise >= 0")
+
+    @classmethod
+    def none(cls) -> Effects:
+        """No lighting change, blur or noise."""
+        return cls((1.0, 1.0), 0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Effects:
+        """Build from a mapping; an unknown key is an error that names it."""
+        known = {f.name for f in fields(cls)}
+        for key in data:
+            if key not in known:
+                raise ValueError(f"unknown Effects key {key!r}")
+        values: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                                  for k, v in data.items()}
+        return cls(**values)
+
+
+@dataclass
+class _Texture:
+    image: NDArray[np.uint8]
+    x0: float
+    y1: float
+
+
+class Camera:
+    """The simulated onboard camera.
+
+    Parameters
+    ----------
+    calibration : CameraCalibration, optional
+        Intrinsics, distortion and image -> ground homography; the image size is its size.
+        Default: ``CameraCalibration.default()`` (640 x 480, Duckiebot-like).
+    appearance : Appearance, optional
+    effects : Effects, optional
+        Lighting / blur / noise ranges (default ``Effects()``).
+    """
+
+    NOISE_BANK = 4
+
+    def __init__(
+        self,
+        calibration: CameraCalibration | None = None,
+        appearance: Appearance | None = None,
+        effects: Effects | None = None,
+    ) -> None:
+        self.calibration = calibration or CameraCalibration.default()
+        self.appearance = appearance or Appearance()
+        self.effects = effects if effects is not None else Effects()
+        cal, app = self.calibration, self.appearance
+        W, H = cal.width, cal.height
+        self.shape = (H, W, 3)
+        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        g, ok = cal.image_to_ground(np.column_stack([uu.ravel(), vv.ravel()]))
+        ok &= np.hypot(g[:, 0], g[:, 1]) <= app.max_range
+        ok = ok.reshape(H, W)
+        rows = np.flatnonzero(ok.any(axis=1))
+        self._r0 = int(rows[0]) if len(rows) else H
+        g = g.reshape(H, W, 2)[self._r0 :]
+        self._gx = np.ascontiguousarray(np.where(ok[self._r0 :], g[..., 0], 0.0), np.float32)
+        self._gy = np.ascontiguousarray(np.where(ok[self._r0 :], g[..., 1], 0.0), np.float32)
+        self._sky = np.flatnonzero(~ok[self._r0 :].ravel())  # background pixels of the block
+        t = np.clip(np.arange(H) / max(self._r0, 1), 0.0, 1.0)[:, None, None]
+        top, bot = np.array(app.wall_top, float), np.array(app.wall_bottom, float)
+        wall = top + (bot - top) * t  # vertical gradient down to the horizon
+        self._wall = np.ascontiguousarray(np.broadcast_to(wall, (H, W, 3)).astype(np.uint8))
+        self._wall_block = self._wall[self._r0 :].reshape(-1, 3)[self._sky]
+        rng = np.random.default_rng(app.seed)
+        self._noise = (rng.standard_normal((self.NOISE_BANK, H + 16, W + 16, 3)) * 16).astype(
+            np.int16
+        )  # unit-variance noise x 16, cropped at random offsets per frame
+        self._texture: tuple[Any, _Texture] | None = None
+
+    # ------------------------------------------------------------------ texture
+    def texture(self, track: TrackLike) -> _Texture:
+        """The top-down texture of ``track`` (built on first use, then cached)."""
+        if self._texture is not None and self._texture[0] is track:
+            return self._texture[1]
+        tex = build_texture(track, self.appearance)
+        self._texture = (track, tex)
+        return tex
+
+    # ------------------------------------------------------------------ rendering
+    def render(
+        self,
+        track: TrackLike,
+        x: float,
+        y: float,
+        theta: float,
+        rng: np.random.Generator | None = None,
+    ) -> NDArray[np.uint8]:
+        """Render the onboard view at robot pose (x, y, theta) (world m, rad).
+
+        Returns
+        -------
+        ndarray (H, W, 3) uint8, BGR
+            With ``rng``, lighting, blur and noise are drawn from ``effects``; without, the
+            midpoints of its ranges are used and no noise is added.
+        """
+        if not all(math.isfinite(v) for v in (x, y, theta)):
+            raise ValueError("Camera.render: the pose must be finite")
+        tex = self.texture(track)
+        res = self.appearance.texture_res
+        c, s = math.cos(theta), math.sin(theta)
+        # world = R(theta) p_robot + (x, y); texture column/row of a world point (pixel centres)
+        mx = cv2.addWeighted(self._gx, c / res, self._gy, -s / res, (x - tex.x0) / res - 0.5)
+        my = cv2.addWeighted(self._gx, -s / res, self._gy, -c / res, (tex.y1 - y) / res - 0.5)
+        out = np.empty(self.shape, np.uint8)
+        out[: self._r0] = self._wall[: self._r0]
+        fl = self.appearance.floor
+        block = out[self._r0 :]
+        cv2.remap(tex.image, mx, my, cv2.INTER_LINEAR, dst=block,
+                  borderMode=cv2.BORDER_CONSTANT, borderValue=(fl[0], fl[1], fl[2]))
+        block.reshape(-1, 3)[self._sky] = self._wall_block
+        return self._effects(out, rng)
+
+    def _effects(self, img: Any, rng: np.random.Generator | None) -> NDArray[np.uint8]:
+        e = self.effects
+
+        def draw(r: Range) -> float:
+            return float(rng.uniform(r[0], r[1])) if rng is not None else 0.5 * (r[0] + r[1])
+
+        gain, bias, blur = draw(e.gain), draw(e.bias), draw(e.blur_sigma)
+        cast = rng.uniform(-e.cast, e.cast, 3) if rng is not None else np.zeros(3)
+        g = gain * (1.0 + cast)
+        if np.any(np.abs(g - 1.0) > 1e-6) or abs(bias) > 1e-6:
+            M = np.column_stack([np.diag(g), np.full(3, bias)])  # per-channel gain and offset
+            img = cv2.transform(img, M)
+        if blur >= 0.1:
+            img = cv2.GaussianBlur(img, (0, 0), blur)
+        if rng is not None and e.noise_sigma[1] > 0:
+            sigma = float(rng.uniform(*e.noise_sigma))
+            if sigma > 0.05:
+                k = int(rng.integers(self.NOISE_BANK))
+                oy, ox = (int(v) for v in rng.integers(0, 16, 2))
+                H, W = img.shape[:2]
+                noise = self._noise[k, oy : oy + H, ox : ox + W]
+                img = cv2.addWeighted(img, 1.0, noise, sigma / 16.0, 0.0, dtype=cv2.CV_8U)
+        return np.asarray(img, np.uint8)
+
+
+def build_texture(track: TrackLike, app: Appearance) -> _Texture:
+    """Rasterize a track's markings into a top-down BGR texture (row 0 at the top, y up)."""
+    xmin, ymin, xmax, ymax = track.bounds()
+    res = app.texture_res
+    x0, y0 = xmin - app.margin, ymin - app.margin
+    x1, y1 = xmax + app.margin, ymax + app.margin
+    w, h = math.ceil((x1 - x0) / res), math.ceil((y1 - y0) / res)
+    if w * h > 60_000_000:
+        raise ValueError(f"track texture of {w}x{h} pixels is too large; raise texture_res")
+    rng = np.random.default_rng(app.seed)
+
+    def mottled(color: BGR) -> NDArray[np.float32]:
+        small = rng.standard_normal((max(h // 40, 2), max(w // 40, 2))).astype(np.float32)
+        field = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) * app.mottle
+        return np.asarray(color, np.float32)[None, None, :] + field[..., None]
+
+    shift = 4
+
+    def poly_px(polygon: Any) -> NDArray[np.int32]:
+        p = np.asarray(polygon, dtype=np.float64)
+        px = np.column_stack([(p[:, 0] - x0) / res - 0.5, (y1 - p[:, 1]) / res - 0.5])
+        return np.round(px * (1 << shift)).astype(np.int32)
+
+    marks = track.markings()
+    paint = {"white": np.zeros((h, w), np.uint8), "yellow": np.zeros((h, w), np.uint8)}
+    for color, mask in paint.items():
+        polys = [poly_px(m.polygon) for m in marks if m.color == color]
+        if polys:
+            cv2.fillPoly(mask, polys, (255,), lineType=cv2.LINE_AA, shift=shift)
+    painted = cv2.max(paint["white"], paint["yellow"])
+    dist = cv2.distanceTransform(np.where(painted > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5)
+    road = np.clip((app.road_margin / res - dist) * 0.5 + 0.5, 0, 1)[..., None]  # soft edge
+    img = mottled(app.floor) * (1 - road) + mottled(app.road) * road
+    for color, value in (("white", app.white), ("yellow", app.yellow)):
+        a = paint[color].astype(np.float32)[..., None] / 255.0
+        img = img * (1 - a) + np.asarray(value, np.float32) * a
+    return _Texture(np.clip(img + 0.5, 0, 255).astype(np.uint8), x0, y1)

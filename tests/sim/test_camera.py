@@ -1,0 +1,61 @@
+"""The rendered onboard view agrees with the pinhole projection of the track's markings."""
+
+import numpy as np
+import pytest
+
+from fepilot.sim.camera import Camera, Effects
+from fepilot.sim.track import Track
+
+
+@pytest.fixture(scope="module")
+def cam() -> Camera:
+    return Camera(effects=Effects.none())
+
+
+def test_shape_dtype_and_horizon(cam: Camera) -> None:
+    tr = Track.straight(3.0)
+    img = cam.render(tr, 0.3, 0.0, 0.0)
+    assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+    # the top rows see the wall (above the horizon): the configured gradient start colour
+    assert np.abs(img[0].astype(int) - np.array(cam.appearance.wall_top)).max() <= 2
+
+
+def test_marking_pixels_have_paint_colours(cam: Camera) -> None:
+    tr = Track.straight(3.0)
+    g = tr.geometry
+    x0 = 0.3
+    img = cam.render(tr, x0, 0.0, 0.0)
+    # independent: ground points in the middle of the paint, through the calibration's projection
+    y_yellow = -g.lane_offset  # road centre line, left of the right-lane centre
+    y_white = -(0.5 * g.lane_width + 0.5 * g.white_width)
+    ahead = 0.30 + 0.05  # the yellow dash [0.6, 0.7] m of the road lies 0.35 m ahead of x0=0.3
+    pts = np.array([[ahead, y_yellow], [ahead, y_white], [ahead, 0.0]])
+    uv = np.rint(cam.calibration.ground_to_image(pts)).astype(int)
+    yellow, white, road = (img[v, u].astype(int) for u, v in uv)
+    assert np.abs(yellow - np.array(cam.appearance.yellow)).max() < 25
+    assert np.abs(white - np.array(cam.appearance.white)).max() < 25
+    assert road.max() < 80
+
+
+def test_rotation_moves_the_view(cam: Camera) -> None:
+    tr = Track.loop()
+    x, y, th = tr.start_pose()
+    a, b = cam.render(tr, x, y, th), cam.render(tr, x, y, th + 0.3)
+    assert np.mean(np.abs(a.astype(int) - b.astype(int))) > 5
+
+
+def test_effects_are_seeded_and_bounded() -> None:
+    tr = Track.loop()
+    cam = Camera()
+    x, y, th = tr.start_pose()
+    a = cam.render(tr, x, y, th, np.random.default_rng(3))
+    b = cam.render(tr, x, y, th, np.random.default_rng(3))
+    c = cam.render(tr, x, y, th, np.random.default_rng(4))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_bad_input() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        Camera(effects=Effects.none()).render(Track.straight(1.0), float("nan"), 0.0, 0.0)
+    with pytest.raises(ValueError, match="unknown Effects key 'glare'"):
+        Effects.from_dict({"glare": 1})
