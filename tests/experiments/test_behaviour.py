@@ -50,6 +50,19 @@ def test_right_on_a_straight_is_rejected(lap_ctrl: Controller) -> None:
     assert np.mean(a["chosen_omega"][right]) > -0.5
 
 
+def test_right_on_a_straight_with_progress_preset_drives_on() -> None:
+    """full_lap_progress (c_u rewards progress up to v_ref): the robot keeps driving straight."""
+    ctrl = Controller.from_preset("full_lap_progress")
+    r = _run(ctrl, _sched((0.0, "F"), (2.0, "R")), "lap", 6.0, seed=2)
+    a = r.arrays
+    right = a["preference"] == "R"
+    assert np.all(a["segment"][right] == "straight")
+    assert np.mean(a["chosen_v"][right]) > 0.15  # drives on instead of standing still
+    assert np.max(np.abs(r.path_d)) < HALF_LANE
+    assert np.max(np.abs(a["phi_true"][right])) < 0.3
+    assert abs(np.mean(a["chosen_omega"][right])) < 0.5  # the Right turn is rejected
+
+
 def test_forward_entering_a_curve_is_overridden(lap_ctrl: Controller) -> None:
     r = _run(lap_ctrl, _sched((0.0, "F")), "lap", 34.0, seed=3)
     a, m = r.arrays, compute_metrics(r)

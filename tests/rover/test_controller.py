@@ -212,3 +212,18 @@ def test_quadratic_fast_path_equals_direct_evaluation():
                              [[5.0, 1.0], [-20.0, -2.0]]])
         _, _, terms = ctrl._loss_terms(xs)
         np.testing.assert_allclose(ql.loss(state_features(xs)), terms.loss, rtol=1e-9, atol=1e-12)
+
+
+def test_progress_reward_is_the_documented_action_cost():
+    prog = Controller.from_preset("full_lap_progress")
+    assert prog.params.gamma_progress == 1.0
+    v = prog.actions[:, 0]
+    np.testing.assert_allclose(prog.action_cost_values, -np.minimum(v, 0.2) / 0.2, rtol=1e-12)
+    plain = Controller(prog.params.replace(gamma_progress=0.0),
+                       action_cost=lambda u: -np.minimum(u[:, 0], 0.2) / 0.2)
+    x = np.array([0.01, -0.05])
+    np.testing.assert_allclose(prog.policy(x, "R").probs, plain.policy(x, "R").probs, rtol=1e-12)
+    # Without it the rejected Right stands still; with it the robot drives on at v_ref.
+    assert Controller.from_preset("full_lap").act(np.zeros(2), "R") == (0.0, 0.0)
+    assert prog.act(np.zeros(2), "R")[0] == 0.2
+    assert prog.act(np.zeros(2), "F") == (0.2, 0.0)

@@ -153,7 +153,8 @@ class Controller:
     model : LinearStateModel, optional
         The generative state model; default: the file named by ``params.model``.
     action_cost : callable, optional
-        c_u(u): (M, 2) -> (M,); zero when omitted (as in the paper's experiments).
+        c_u(u): (M, 2) -> (M,); zero when omitted (as in the paper's experiments). It is added
+        to the progress reward -gamma_progress min(v, v_ref) / v_ref (zero by default).
     seed : int, optional
         Seed of the generator used by ``sampler="random"`` when ``act`` gets no ``rng``.
     """
@@ -186,6 +187,8 @@ class Controller:
         )
         self.preference_model = TruncatedGaussianPreference(p.sigma_v, p.sigma_omega)
         c_u = np.zeros(len(self.actions)) if action_cost is None else action_cost(self.actions)
+        progress = np.minimum(self.actions[:, 0], p.v_ref) / p.v_ref
+        c_u = c_u - p.gamma_progress * progress  # c_u = -gamma_progress min(v, v_ref) / v_ref
         self.action_cost_values: FloatArray = np.asarray(c_u, dtype=np.float64)
         if self.action_cost_values.shape != (len(self.actions),) or not np.all(
             np.isfinite(self.action_cost_values)

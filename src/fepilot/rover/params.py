@@ -54,6 +54,9 @@ class RoverParams:
     gamma_barrier: float = 20.0
     beta: float = 10.0
     d_th: float = 0.8  # barrier threshold on |d / d_scale|
+    # Action cost c_u(u) = -gamma_progress min(v, v_ref) / v_ref: a reward for driving on, up to
+    # the cruise speed v_ref. The paper sets c_u = 0 (the default); *_progress presets use it.
+    gamma_progress: float = 0.0
     # How E_p[c(X')] is evaluated: "mean" (authors' code) or "gauss-hermite" (Eq. twisted_cost).
     expectation: str = "mean"
     gh_order: int = 7  # Gauss-Hermite nodes per dimension
@@ -81,7 +84,8 @@ class RoverParams:
             value = getattr(self, name)
             if not (0.0 < value < float("inf")):
                 raise ValueError(f"parameter {name!r} must be positive and finite, got {value!r}")
-        for name in ("wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th"):
+        nonneg = ("wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th", "gamma_progress")
+        for name in nonneg:
             value = getattr(self, name)
             if not (0.0 <= value < float("inf")):
                 raise ValueError(f"parameter {name!r} must be >= 0 and finite, got {value!r}")
