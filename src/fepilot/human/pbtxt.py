@@ -31,7 +31,8 @@ _TOKEN = re.compile(
         (?P<comment>\#[^\n]*)
       | (?P<string>"(?:[^"\\]|\\.)*"|'(?:[^'\\]|\\.)*')
       | (?P<punct>[{}:<>;,\[\]])
-      | (?P<word>[A-Za-z_][A-Za-z0-9_.]*|[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?[fF]?|[-+]?inf|nan)
+      | (?P<word>[A-Za-z_][A-Za-z0-9_.]*
+               |[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?[fF]?|[-+]?inf|nan)
     )""",
     re.VERBOSE,
 )
@@ -108,7 +109,8 @@ def parse_text_proto(text: str) -> Message:
             raise ValueError(f"protobuf text: expected a field name, got {tok!r}")
         name = tok
         i += 1
-        if i < len(toks) and toks[i] == ("punct", ":"):
+        colon = i < len(toks) and toks[i] == ("punct", ":")
+        if colon:
             i += 1
         if i >= len(toks):
             raise ValueError(f"protobuf text: field {name!r} has no value")
@@ -118,7 +120,7 @@ def parse_text_proto(text: str) -> Message:
             current.setdefault(name, []).append(child)
             stack.append((current, name))
             current = child
-        elif kind in ("word", "string"):
+        elif kind in ("word", "string") and colon:
             current.setdefault(name, []).append(_scalar(kind, tok))
         else:
             raise ValueError(f"protobuf text: bad value {tok!r} for field {name!r}")

@@ -1,0 +1,132 @@
+"""Finger states on MediaPipe's landmark fixtures, rotated, mirrored, scaled; the parser."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fepilot.human.hand import (
+    FingerStates,
+    HandGeometry,
+    finger_states,
+    finger_states_batch,
+    hand_frame,
+    palm_facing,
+)
+from fepilot.human.mapping import GestureMapping
+from fepilot.human.pbtxt import parse_text_proto, read_landmark_fixture
+from fepilot.rover.preferences import Preference
+
+from .conftest import HANDS, needs_data
+
+P = Preference
+
+# fixture -> (expected finger bits, expected command); from what each fixture's photo shows
+FIXTURES = {
+    "fist_landmarks.pbtxt": ("00000", P.FORWARD),
+    "thumb_up_landmarks.pbtxt": ("10000", P.LEFT),
+    "thumb_up_rotated_landmarks.pbtxt": ("10000", P.LEFT),
+    "pointing_up_landmarks.pbtxt": ("01000", P.NONE),
+    "victory_landmarks.pbtxt": ("01100", P.NONE),
+    "expected_right_up_hand_landmarks.prototxt": ("11111", P.STOP),
+    "expected_right_down_hand_landmarks.prototxt": ("11111", P.STOP),
+}
+
+
+def bits(f: FingerStates) -> str:
+    return "".join(map(str, f.as_bits()))
+
+
+def rotate_z(points: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return points @ R.T
+
+
+@needs_data
+@pytest.mark.parametrize("name", sorted(FIXTURES))
+def test_fixture_finger_states_and_command(name: str) -> None:
+    fx = read_landmark_fixture(HANDS / "landmarks" / name)
+    want_bits, want_cmd = FIXTURES[name]
+    fingers = finger_states(fx.landmarks)
+    assert bits(fingers) == want_bits
+    assert GestureMapping().command(fingers) is want_cmd
+    if fx.world_landmarks is not None:  # MediaPipe's metric 3-D landmarks agree
+        assert bits(finger_states(fx.world_landmarks)) == want_bits
+
+
+@needs_data
+@pytest.mark.parametrize("name", sorted(FIXTURES))
+def test_fixture_under_rotation_mirror_and_scale(name: str) -> None:
+    """In-plane rotations (every 15 degrees), mirror images, scale and shift change nothing."""
+    fx = read_landmark_fixture(HANDS / "landmarks" / name)
+    want = FIXTURES[name][0]
+    base = fx.landmarks - fx.landmarks.mean(axis=0)
+    angles = np.deg2rad(np.arange(0, 360, 15))
+    rotated = np.stack([rotate_z(base, a) for a in angles])  # (24, 21, 3)
+    mirrored = rotated * np.array([-1.0, 1.0, 1.0])
+    scaled = 640.0 * rotated + np.array([300.0, -20.0, 0.0])
+    for batch in (rotated, mirrored, scaled):
+        got = finger_states_batch(batch)
+        assert ["".join(map(str, row.astype(int))) for row in got] == [want] * len(angles)
+
+
+@needs_data
+def test_authors_rule_fails_where_ours_holds() -> None:
+    """The authors' image-axis rule on a mirrored fist fixture reads the thumb as up (Left)."""
+    fx = read_landmark_fixture(HANDS / "landmarks" / "fist_landmarks.pbtxt")
+    pts = fx.landmarks * np.array([-1.0, 1.0, 1.0])  # mirror (a left hand)
+
+    def authors(p: np.ndarray) -> tuple[int, ...]:
+        thumb = int(p[4, 0] > p[3, 0])
+        return (thumb, *(int(p[t, 1] < p[t - 2, 1]) for t in (8, 12, 16, 20)))
+
+    assert authors(fx.landmarks) == (0, 0, 0, 0, 0)
+    assert authors(pts) != (0, 0, 0, 0, 0)
+    assert bits(finger_states(pts)) == "00000"
+
+
+def test_hand_frame_is_orthonormal_and_palm_unit() -> None:
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(5, 21, 3))
+    local, axes, palm = hand_frame(pts)
+    eye = np.einsum("nij,nkj->nik", axes, axes)
+    assert np.allclose(eye, np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.norm(local[:, 9], axis=-1), 1.0)
+    assert np.allclose(local[:, 0], 0.0)
+    assert palm.shape == (5,)
+
+
+def test_bad_landmarks_are_rejected() -> None:
+    with pytest.raises(ValueError):
+        finger_states(np.zeros((20, 3)))
+    with pytest.raises(ValueError):
+        finger_states(np.full((21, 3), np.nan))
+    with pytest.raises(ValueError):
+        finger_states(np.zeros((21, 3)))  # degenerate
+    with pytest.raises(ValueError):
+        HandGeometry(thumb_side=0.9, thumb_out=0.5)
+    with pytest.raises(ValueError, match="bogus"):
+        HandGeometry.from_dict({"bogus": 1.0})
+    with pytest.raises(ValueError):
+        palm_facing(np.zeros((21, 2)), "left")
+
+
+def test_text_proto_parser() -> None:
+    msg = parse_text_proto('a: 1\nb { c: "x\\"y" d: -2.5e-3 e: true } # comment\nb { c: "z" }\n')
+    assert msg["a"] == [1]
+    assert [m["c"] for m in msg["b"]] == [['x"y'], ["z"]]  # type: ignore[index]
+    assert msg["b"][0]["d"] == [-0.0025] and msg["b"][0]["e"] == [True]  # type: ignore[index]
+    for bad in ("a {", "}", "a: {", "a b", "a: @"):
+        with pytest.raises(ValueError):
+            parse_text_proto(bad)
+
+
+@needs_data
+def test_fixture_reader() -> None:
+    fx = read_landmark_fixture(HANDS / "landmarks" / "fist_landmarks.pbtxt")
+    assert fx.landmarks.shape == (21, 3) and fx.world_landmarks is not None
+    assert fx.handedness == "Right" and fx.score == 1.0
+    assert fx.landmarks[0, 0] == pytest.approx(0.47709703)
+    bare = read_landmark_fixture(HANDS / "landmarks" / "expected_right_up_hand_landmarks.prototxt")
+    assert bare.world_landmarks is None and np.all(bare.landmarks[:, 2] == 0.0)
