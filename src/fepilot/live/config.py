@@ -1,0 +1,128 @@
+"""Configuration of the live system (``fepilot serve``): one frozen dataclass, validated."""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+TRACKS: tuple[str, ...] = ("loop", "straight")
+SAFE_MODES: tuple[str, ...] = ("stop", "agent")
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and any loopback address (127.0.0.0/8, ::1)."""
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """Settings of one live run.
+
+    Attributes
+    ----------
+    preset : str
+        Controller preset name or TOML path (``"full_lap"`` by default: the live track is the loop).
+    seed : int
+        Seed of every random generator of the run.
+    duration : float
+        Run length in seconds of wall time; ``inf`` runs until stopped.
+    out : Path or None
+        Folder for ``log.csv``, ``metrics.json``, ``config.toml``; None writes no files.
+    track : {"loop", "straight"}
+        The paper's loop or a straight road of ``straight_length`` metres.
+    straight_length : float
+        Length of the straight road, m.
+    substep : float
+        Simulator integration step, s (the control period must be a whole multiple of it).
+    camera_fps : float
+        Rate at which onboard camera frames are rendered and encoded, frames/s.
+    jpeg_quality : int
+        JPEG quality of the shared camera stream (1..100).
+    link_host, link_port : str, int
+        Where the operator link (TCP) listens; port 0 picks a free one.
+    link_token : str or None
+        Shared secret of the link's JSON protocol (the byte protocol is then refused).
+    timeout_s : float
+        Driver silence after which the safe mode applies, s.
+    safe_mode : {"stop", "agent"}
+        Without a driver: Stop, or the agent's own task with a uniform q(u).
+    ideal : bool
+        Simulate without sensing or actuation noise (default: the experiments' testbed, with a
+        little of both).
+    history_s : float
+        Length of the state history kept for viewers (plots), s.
+    """
+
+    preset: str = "full_lap"
+    seed: int = 0
+    duration: float = math.inf
+    out: Path | None = None
+    track: str = "loop"
+    straight_length: float = 20.0
+    substep: float = 0.01
+    camera_fps: float = 20.0
+    jpeg_quality: int = 80
+    link_host: str = "127.0.0.1"
+    link_port: int = 5005
+    link_token: str | None = None
+    timeout_s: float = 1.0
+    safe_mode: str = "stop"
+    ideal: bool = False
+    history_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.out is not None and not isinstance(self.out, Path):
+            object.__setattr__(self, "out", Path(self.out))
+        for name in ("duration", "straight_length", "substep", "camera_fps", "timeout_s",
+                     "history_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ValueError(f"LiveConfig.{name} must be a positive number, got {value!r}")
+            if name != "duration" and not math.isfinite(value):
+                raise ValueError(f"LiveConfig.{name} must be finite, got {value!r}")
+        if not isinstance(self.ideal, bool):
+            raise ValueError(f"LiveConfig.ideal must be true or false, got {self.ideal!r}")
+        if self.track not in TRACKS:
+            raise ValueError(f"LiveConfig.track must be one of {TRACKS}, got {self.track!r}")
+        if self.safe_mode not in SAFE_MODES:
+            raise ValueError(
+                f"LiveConfig.safe_mode must be one of {SAFE_MODES}, got {self.safe_mode!r}")
+        if not isinstance(self.jpeg_quality, int) or not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(
+                f"LiveConfig.jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
+        if not isinstance(self.link_port, int) or not 0 <= self.link_port <= 65535:
+            raise ValueError(f"LiveConfig.link_port must be in 0..65535, got {self.link_port!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
+            raise ValueError(f"LiveConfig.seed must be an integer, got {self.seed!r}")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any]) -> LiveConfig:
+        """Build from a mapping; an unknown key is an error that names it."""
+        known = {f.name for f in fields(cls)}
+        for key in values:
+            if key not in known:
+                raise ValueError(f"unknown LiveConfig key {key!r}")
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready settings (the token is never included)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "link_token":
+                out["link_token_required"] = value is not None
+                continue
+            if isinstance(value, Path):
+                value = str(value)
+            if isinstance(value, float) and not math.isfinite(value):
+                value = None
+            out[f.name] = value
+        return out

@@ -1,0 +1,462 @@
+"""The live system: the simulated rover, the integrated controller and the link, in real time.
+
+Threads
+-------
+- **control** (``fepilot-control``): wakes every ``dt`` = 0.2 s on a deadline schedule
+  (:class:`~fepilot.live.clock.Ticker`), reads the lane pose the robot would measure and the
+  preference held by the :class:`~fepilot.link.inbox.PreferenceInbox`, computes pi*(u|x)
+  (Eq. optimal_integrated_policy), logs the row (flushed), hands the command to the vehicle
+  (which integrates it at its fine sub-step) and publishes a state snapshot.
+- **camera** (``fepilot-camera``): renders the onboard view at the pose the vehicle reaches
+  along its sub-step path at that instant, encodes it once and publishes it
+  (:class:`~fepilot.live.frames.FrameStream`).
+- **link** (``fepilot-link``): the TCP operator link (:class:`~fepilot.link.server.LinkServer`).
+
+Safety: a stop request (SIGINT/SIGTERM in ``fepilot serve``), the end of ``duration`` or a fault
+in the loop ends the run with a final logged command (0, 0) (``halt = 1``); the log is flushed
+after every row, so a killed process loses nothing already written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fepilot.core.sampling import sample_index
+from fepilot.experiments.metrics import compute_metrics
+from fepilot.experiments.runner import RunResult, Testbed
+from fepilot.experiments.sensors import TruthSensor
+from fepilot.human.scripted import Schedule
+from fepilot.link.inbox import PreferenceInbox
+from fepilot.link.server import LinkServer
+from fepilot.live.board import Board, jsonable
+from fepilot.live.clock import Ticker
+from fepilot.live.config import LiveConfig
+from fepilot.live.frames import FrameStream, Pose, RenderFn
+from fepilot.recording.csvlog import RunLog
+from fepilot.rover.controller import Controller
+from fepilot.rover.preferences import Preference
+from fepilot.sim.track import Track
+from fepilot.sim.vehicle import Vehicle
+
+log = logging.getLogger("fepilot.live")
+
+#: Columns of log.csv beyond the experiments' (RunLog.COLUMNS).
+LIVE_COLUMNS: tuple[str, ...] = ("wall_time", "episode", "safe", "halt", "compute_ms")
+
+
+def _camera_renderer(track: Track) -> RenderFn:
+    from fepilot.sim.camera import Camera, Effects
+
+    camera = Camera(effects=Effects.none())  # a steady picture: no per-frame lighting draws
+
+    def render(pose: Pose) -> NDArray[np.uint8]:
+        return camera.render(track, pose[0], pose[1], pose[2])
+
+    return render
+
+
+class LiveSystem:
+    """The simulated rover driven in real time by the integrated controller.
+
+    Parameters
+    ----------
+    config : LiveConfig
+    controller : Controller, optional
+        Default: ``Controller.from_preset(config.preset, seed=config.seed)``.
+    testbed : Testbed, optional
+        The simulated world (default: the experiments' ``Testbed()``, or ``Testbed.ideal()``
+        when ``config.ideal``).
+    render : callable, optional
+        ``render((x, y, theta)) -> (480, 640, 3) uint8`` (default: the onboard ``Camera``).
+    """
+
+    def __init__(self, config: LiveConfig, controller: Controller | None = None,
+                 testbed: Testbed | None = None, render: RenderFn | None = None) -> None:
+        self.config = config
+        self.controller = controller or Controller.from_preset(config.preset, seed=config.seed)
+        p = self.params = self.controller.params
+        tb = testbed or (Testbed.ideal() if config.ideal else Testbed())
+        self.testbed = dataclasses.replace(
+            tb, vehicle=dataclasses.replace(tb.vehicle, period=p.dt, substep=config.substep))
+        self.track = (Track.loop(tb.geometry, clockwise=tb.clockwise) if config.track == "loop"
+                      else Track.straight(config.straight_length, tb.geometry))
+        rng = np.random.default_rng(config.seed)
+        self._sense_rng, act_rng, self._policy_rng = rng.spawn(3)
+        self.start_pose = self.track.pose_at(0.0, tb.start_d, tb.start_phi)
+        self.vehicle = Vehicle(self.testbed.vehicle, self.start_pose, act_rng)
+        self.sensor = TruthSensor(self.testbed.sensing)
+        self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode)
+        self.link = LinkServer(self.inbox, config.link_host, config.link_port, config.link_token)
+        self.frames = FrameStream(render or _camera_renderer(self.track), self.pose_now,
+                                  config.camera_fps, config.jpeg_quality)
+        self.state: Board[dict[str, Any]] = Board(
+            {}, history=math.ceil(config.history_s / p.dt))
+        self._stop = threading.Event()
+        self._done = threading.Event()
+        self.ticker = Ticker(p.dt, self._stop)
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._paused = False
+        self._reset_requested = False
+        self._motion: tuple[float, NDArray[np.float64]] = (
+            time.perf_counter(), np.array([self.start_pose]))
+        self.step_index = 0
+        self.episode = 0
+        self.command: tuple[float, float] = (0.0, 0.0)
+        self.fault: str | None = None
+        self.stop_reason: str | None = None
+        self._t_start = time.perf_counter()
+        self._rows: list[dict[str, Any]] = []
+        self._path: list[NDArray[np.float64]] = [np.array([self.start_pose])]
+        self.log: RunLog | None = None
+        self.out = config.out
+        self.metrics: dict[str, Any] | None = None
+        self._finalized = False
+        self._started = False
+        self._metrics_written_at = 0.0
+
+    # --- life cycle -------------------------------------------------------------------------
+    @property
+    def log_path(self) -> Path | None:
+        """Where log.csv is written (None without ``out``)."""
+        return None if self.out is None else self.out / "log.csv"
+
+    def open_logs(self) -> None:
+        """Create the output folder, config.toml and log.csv (called by :meth:`start`)."""
+        if self.out is None or self.log is not None:
+            return
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.log = RunLog(self.out / "log.csv", extra_columns=LIVE_COLUMNS)
+        (self.out / "config.toml").write_text(self.config_toml(), encoding="utf-8")
+
+    def config_toml(self) -> str:
+        """The configuration actually used: ``[rover]`` parameters and ``[live]`` settings."""
+        lines = ["[rover]", self.params.to_toml().rstrip(), "", "[live]"]
+        for key, value in self.config.to_dict().items():
+            if value is None:
+                continue
+            lines.append(f"{key} = {json.dumps(value)}")
+        return "\n".join(lines) + "\n"
+
+    def start(self, control: bool = True) -> LiveSystem:
+        """Open the logs, start the link, the camera stream and (``control``) the control loop.
+
+        With ``control=False`` nothing steps the robot until :meth:`step_once` is called (tests
+        use it to drive the loop deterministically).
+        """
+        if self._started:
+            raise RuntimeError("LiveSystem already started")
+        self._started = True
+        self.open_logs()
+        self.link.start()
+        self._publish_idle()
+        self.frames.start()
+        self._t_start = time.perf_counter()
+        if control:
+            self._thread = threading.Thread(target=self._run, name="fepilot-control", daemon=True)
+            self._thread.start()
+        return self
+
+    def request_stop(self, reason: str = "stopped") -> None:
+        """Ask the loop to end (safe from signal handlers and any thread)."""
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        self._stop.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the loop has ended (True) or ``timeout`` s passed (False)."""
+        if self._thread is None:
+            return self._stop.wait(timeout)
+        return self._done.wait(timeout)
+
+    def stop(self, reason: str = "stopped") -> None:
+        """End the run: halt the robot (logged command (0, 0)), close logs and servers."""
+        self.request_stop(reason)
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self._finalize()
+        self.frames.stop()
+        self.link.stop()
+
+    def __enter__(self) -> LiveSystem:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- operator actions (any thread) ------------------------------------------------------
+    def submit(self, preference: Preference | str, source: str) -> bool:
+        """Offer a preference (console, API); False while another source drives."""
+        return self.inbox.submit(Preference.parse(preference), source)
+
+    def release(self, source: str) -> None:
+        """``source`` is gone (its safe mode applies if it was driving)."""
+        self.inbox.disconnect(source)
+
+    @property
+    def paused(self) -> bool:
+        """Whether the simulation is frozen."""
+        return self._paused
+
+    def set_paused(self, paused: bool) -> None:
+        """Freeze (the robot holds still, nothing is logged) or resume the simulation."""
+        with self._lock:
+            if self._paused and not paused:
+                self.ticker.reset()
+            self._paused = bool(paused)
+        self._publish_idle()
+
+    def request_reset(self) -> None:
+        """Put the robot back at the start at the next control step (a new episode)."""
+        with self._lock:
+            self._reset_requested = True
+
+    # --- the loop ---------------------------------------------------------------------------
+    def pose_now(self) -> Pose:
+        """The pose along the current period's sub-step path at this instant (for the camera)."""
+        t0, path = self._motion
+        k = int((time.perf_counter() - t0) / self.testbed.vehicle.substep)
+        row = path[min(max(k, 0), len(path) - 1)]
+        return float(row[0]), float(row[1]), float(row[2])
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                if self.config.duration != math.inf and self.step_index >= self.n_steps:
+                    self.request_stop("duration reached")
+                    break
+                now = self.ticker.wait()
+                if now is None:
+                    break
+                if self._paused:
+                    continue
+                self.step_once(now)
+        except Exception as exc:  # a fault stops the robot
+            self.fault = f"{type(exc).__name__}: {exc}"
+            log.exception("fault in the control loop: the robot is stopped")
+            self.request_stop("fault")
+        finally:
+            self._done.set()
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps of a finite run (``duration / dt``), else a very large number."""
+        if self.config.duration == math.inf:
+            return 2**62
+        return math.floor(self.config.duration / self.params.dt + 1e-9)
+
+    def step_once(self, now: float | None = None) -> dict[str, Any]:
+        """One control step at wall time ``now`` (default: now); returns the published state."""
+        now = time.perf_counter() if now is None else now
+        with self._lock:
+            if self._reset_requested:
+                self._reset_requested = False
+                self.vehicle.reset(self.start_pose)
+                self.sensor.reset()
+                self.episode += 1
+        t_in = time.perf_counter()
+        pose = self.vehicle.pose
+        t = self.step_index * self.params.dt
+        d, phi, _ = self.sensor.measure(self.track, pose, self._sense_rng, t=t,
+                                        command=self.command)
+        status = self.inbox.status()
+        pref = status.preference
+        x = np.array([d, phi])
+        pol = self.controller.policy(x, pref)  # pi*(u|x) (Eq. optimal_integrated_policy)
+        v, omega = pol.chosen
+        index = pol.index
+        if self.params.sampler == "random" and not pol.bypassed:
+            index = int(sample_index(pol.log_probs, self._policy_rng))  # u ~ pi*(u|x)
+            v, omega = float(pol.actions[index, 0]), float(pol.actions[index, 1])
+        if not (math.isfinite(v) and math.isfinite(omega)):  # never send NaN
+            v, omega = 0.0, 0.0
+        compute_ms = 1e3 * (time.perf_counter() - t_in)
+        truth = self.track.lane_pose(*pose)
+        row = {
+            "time": round(t, 9), "step": self.step_index, "d": d, "phi": phi,
+            "gesture_v": float(pol.u_ref[0]), "gesture_omega": float(pol.u_ref[1]),
+            "chosen_v": v, "chosen_omega": omega, "barrier": pol.barrier,
+            "preference": pref.value, "segment": truth.segment, "curvature": truth.curvature,
+            "x": pose[0], "y": pose[1], "theta": pose[2], "d_true": truth.d,
+            "phi_true": truth.phi, "wall_time": now - self._t_start, "episode": self.episode,
+            "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms,
+        }
+        self._log_row(row, truth.s)
+        self.command = (v, omega)
+        self.vehicle.step(v, omega)  # held for dt, integrated at the vehicle's sub-step
+        self._motion = (now, self.vehicle.path.copy())
+        self._path.append(self.vehicle.path[1:].copy())
+        self.step_index += 1
+        snap = self._snapshot(row, status, pol.probs, index, pol.bypassed, now)
+        self.state.publish(snap)
+        return snap
+
+    def _log_row(self, row: dict[str, Any], s: float) -> None:
+        if self.log is not None:
+            self.log.write(row)
+        self._rows.append({**row, "s": s})
+        if self.out is not None and row["wall_time"] - self._metrics_written_at > 5.0:
+            self._metrics_written_at = row["wall_time"]
+            self.write_metrics()
+
+    def _snapshot(self, row: dict[str, Any], status: Any, probs: NDArray[np.float64],
+                  index: int, bypassed: bool, now: float) -> dict[str, Any]:
+        return jsonable({
+            "type": "state",
+            "step": row["step"], "time": row["time"], "wall_time": row["wall_time"],
+            "d": row["d"], "phi": row["phi"], "d_true": row["d_true"],
+            "phi_true": row["phi_true"], "segment": row["segment"],
+            "pose": {"x": row["x"], "y": row["y"], "theta": row["theta"]},
+            "next_pose": dict(zip(("x", "y", "theta"), map(float, self.vehicle.pose),
+                                  strict=True)),
+            "preference": row["preference"], "driver": status.driver, "safe": status.safe,
+            "reason": status.reason,
+            "u_ref": {"v": row["gesture_v"], "omega": row["gesture_omega"]},
+            "chosen": {"v": row["chosen_v"], "omega": row["chosen_omega"]},
+            "barrier": bool(row["barrier"]), "bypassed": bypassed, "index": index,
+            "probs": [round(float(q), 5) for q in probs],
+            "paused": self._paused, "episode": self.episode, "running": not self._stop.is_set(),
+            "fault": self.fault, "compute_ms": row["compute_ms"],
+            "camera_fps": round(self.frames.fps, 2),
+        })
+
+    def _publish_idle(self) -> None:
+        """Publish the current state without stepping (start, pause, end)."""
+        last, _ = self.state.latest()
+        status = self.inbox.status()
+        x, y, th = self.vehicle.pose
+        base: dict[str, Any] = dict(last) if last else {
+            "type": "state", "step": self.step_index, "time": 0.0, "wall_time": 0.0,
+            "d": None, "phi": None, "d_true": None, "phi_true": None, "segment": None,
+            "u_ref": {"v": 0.0, "omega": 0.0}, "chosen": {"v": 0.0, "omega": 0.0},
+            "barrier": False, "bypassed": True, "index": -1, "probs": [],
+            "compute_ms": None,
+        }
+        base.update({
+            "pose": {"x": x, "y": y, "theta": th}, "next_pose": {"x": x, "y": y, "theta": th},
+            "preference": status.preference.value, "driver": status.driver,
+            "safe": status.safe, "reason": status.reason, "paused": self._paused,
+            "episode": self.episode, "running": self._started and not self._stop.is_set(),
+            "fault": self.fault, "camera_fps": round(self.frames.fps, 2),
+        })
+        if self._stop.is_set():
+            base["chosen"] = {"v": 0.0, "omega": 0.0}
+        self.state.publish(jsonable(base))
+
+    # --- the end ----------------------------------------------------------------------------
+    def _finalize(self) -> None:
+        if self._finalized:
+            return
+        self._finalized = True
+        if self._started:
+            self._halt_row()
+        self.command = (0.0, 0.0)
+        self._publish_idle()
+        if self.log is not None:
+            self.log.close()
+        self.write_metrics()
+
+    def _halt_row(self) -> None:
+        """Log the final command (0, 0) sent to the robot."""
+        pose = self.vehicle.pose
+        truth = self.track.lane_pose(*pose)
+        status = self.inbox.status()
+        u_ref = self.controller.u_ref(status.preference)
+        prev = self._rows[-1] if self._rows else {"d": truth.d, "phi": truth.phi}
+        row = {
+            "time": round(self.step_index * self.params.dt, 9), "step": self.step_index,
+            "d": prev["d"], "phi": prev["phi"], "gesture_v": float(u_ref[0]),
+            "gesture_omega": float(u_ref[1]), "chosen_v": 0.0, "chosen_omega": 0.0,
+            "barrier": False, "preference": status.preference.value, "segment": truth.segment,
+            "curvature": truth.curvature, "x": pose[0], "y": pose[1], "theta": pose[2],
+            "d_true": truth.d, "phi_true": truth.phi,
+            "wall_time": time.perf_counter() - self._t_start, "episode": self.episode,
+            "safe": int(status.safe), "halt": 1, "compute_ms": 0.0,
+        }
+        if self.log is not None:
+            self.log.write(row)
+        self._rows.append({**row, "s": truth.s})
+
+    def run_result(self) -> RunResult | None:
+        """The run so far as the experiments' ``RunResult`` (None before the first step)."""
+        rows = self._rows
+        if not rows:
+            return None
+        cols = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        arrays: dict[str, NDArray[Any]] = {k: v for k, v in cols.items()}
+        arrays["barrier"] = cols["barrier"].astype(bool)
+        arrays["preference"] = cols["preference"].astype(str)
+        arrays["segment"] = cols["segment"].astype(str)
+        s = cols["s"].astype(np.float64)
+        if self.track.closed and len(s) > 1:  # unwrap the station across the lap seam
+            ds = np.diff(s)
+            ds -= self.track.length * np.round(ds / self.track.length)
+            s = np.concatenate([[s[0]], s[0] + np.cumsum(ds)])
+        arrays["s"] = s
+        arrays["confidence"] = np.full(len(rows), np.nan)
+        fine = np.concatenate(self._path)
+        fine_d = np.asarray(self.track.lane_pose(fine[:, 0], fine[:, 1], fine[:, 2]).d)
+        prefs = arrays["preference"]
+        change = np.flatnonzero(np.concatenate([[True], prefs[1:] != prefs[:-1]]))
+        schedule = Schedule(tuple(float(arrays["time"][i]) for i in change),
+                            tuple(Preference(str(prefs[i])) for i in change), name="live")
+        return RunResult(arrays, fine, fine_d, self.track, schedule, self.controller,
+                         self.testbed, "live", self.config.seed, len(rows) * self.params.dt)
+
+    def write_metrics(self) -> dict[str, Any] | None:
+        """Write metrics.json (atomically) from the rows so far; returns its content."""
+        result = self.run_result()
+        if result is None:
+            metrics: dict[str, Any] = {"experiment": "live", "steps": 0}
+        else:
+            metrics = compute_metrics(result)
+        metrics["live"] = {
+            "stop_reason": self.stop_reason, "fault": self.fault, "episodes": self.episode + 1,
+            "timing": self.ticker.stats(), "camera_fps": self.frames.fps,
+            "final_command": list(self.command) if self._finalized else None,
+        }
+        self.metrics = jsonable(metrics)
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            tmp = self.out / "metrics.json.tmp"
+            tmp.write_text(json.dumps(self.metrics, indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp, self.out / "metrics.json")
+        return self.metrics
+
+    # --- for viewers ------------------------------------------------------------------------
+    def config_dict(self) -> dict[str, Any]:
+        """Static facts for viewers: parameters, action grid, track, ports."""
+        p = self.params
+        acts = self.controller.actions
+        return jsonable({
+            "rover": dataclasses.asdict(p),
+            "live": self.config.to_dict(),
+            "dt": p.dt,
+            "actions": acts.tolist(),
+            "v_values": np.unique(np.round(acts[:, 0], 9)).tolist(),
+            "omega_values": np.unique(np.round(acts[:, 1], 9)).tolist(),
+            "u_ref": {pr.value: self.controller.u_ref(pr).tolist() for pr in Preference},
+            "link": {"host": self.config.link_host, "port": self.link.port},
+            "timeout_s": self.config.timeout_s, "safe_mode": self.config.safe_mode,
+            "track": self.track_dict(),
+        })
+
+    def track_dict(self) -> dict[str, Any]:
+        """The track's markings (world metres) and bounds, for a top-down map."""
+        return {
+            "name": self.track.name, "lane_width": self.track.lane_width,
+            "bounds": list(self.track.bounds()),
+            "markings": [{"color": m.color, "polygon": np.round(m.polygon, 4).tolist()}
+                         for m in self.track.markings()],
+        }

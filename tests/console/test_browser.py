@@ -1,0 +1,108 @@
+"""The console in a real browser: Debian's chromium, headless, driven by Playwright."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.console.conftest import wait_until
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not os.path.exists(CHROMIUM):
+        pytest.skip("chromium is not installed (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def open_page(browser, url: str, width: int, height: int):
+    page = browser.new_page(viewport={"width": width, "height": height})
+    errors: list[str] = []
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(url)
+    return page, errors
+
+
+def api_state(s) -> dict:
+    return httpx.get(s.url + "api/state").json()
+
+
+def test_console_drives_the_robot(serve, browser):
+    s = serve()
+    page, errors = open_page(browser, s.url, 1440, 900)
+    page.wait_for_function("document.getElementById('chip-link').textContent === 'connected'")
+    page.keyboard.press("KeyW")  # Forward
+    page.wait_for_function("document.getElementById('pref-value').textContent === 'Forward'")
+    assert wait_until(lambda: api_state(s)["preference"] == "F")
+    assert wait_until(lambda: api_state(s)["chosen"]["v"] > 0)
+    # the camera image changes while the robot drives
+    cam = page.locator("#camera")
+    first = cam.screenshot()
+    page.wait_for_timeout(700)
+    assert cam.screenshot() != first
+    # a button changes the preference shown and the one the controller uses
+    page.click("#btn-L")
+    page.wait_for_function("document.getElementById('pref-value').textContent === 'Left'")
+    assert wait_until(lambda: api_state(s)["preference"] == "L")
+    page.keyboard.press("KeyD")
+    page.wait_for_function("document.getElementById('pref-value').textContent === 'Right'")
+    assert wait_until(lambda: api_state(s)["preference"] == "R")
+    page.keyboard.press("KeyW")
+    page.wait_for_timeout(3000)  # let the plots and the map fill a little
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console-desktop.png"), full_page=True)
+    # Stop halts the rover
+    page.click("#btn-S")
+    assert wait_until(lambda: api_state(s)["preference"] == "S")
+    assert wait_until(lambda: api_state(s)["chosen"] == {"v": 0.0, "omega": 0.0})
+    before = api_state(s)
+    assert wait_until(lambda: api_state(s)["step"] >= before["step"] + 2)
+    after = api_state(s)
+    assert after["pose"] == before["next_pose"] == after["next_pose"]  # standing still
+    page.screenshot(path=str(ARTIFACTS / "console-stopped.png"), full_page=True)
+    assert errors == []
+    page.close()
+
+
+def test_headset_view(serve, browser):
+    s = serve()
+    page, errors = open_page(browser, s.url + "headset", 1280, 720)
+    page.wait_for_function("document.getElementById('link').textContent === 'LIVE'")
+    for pref in "LFSR":  # the big buttons are always visible: no hover needed
+        assert page.locator(f"#btn-{pref}").is_visible()
+    page.click("#btn-F")
+    page.wait_for_function("document.getElementById('pref-label').textContent === 'Forward'")
+    assert wait_until(lambda: api_state(s)["preference"] == "F")
+    size = page.evaluate("getComputedStyle(document.getElementById('pref')).fontSize")
+    assert float(size.rstrip("px")) >= 28  # large text
+    page.wait_for_timeout(1500)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console-headset.png"))
+    assert errors == []
+    page.close()
+
+
+def test_narrow_viewport_has_no_horizontal_overflow(serve, browser):
+    s = serve(control=False)
+    page, errors = open_page(browser, s.url, 800, 1000)
+    page.wait_for_function("document.getElementById('chip-link').textContent === 'connected'")
+    overflow = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+    assert overflow <= 0
+    assert errors == []
+    page.close()

@@ -1,0 +1,124 @@
+"""The live loop: logging, the final zero command, faults, pause and reset, configuration."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fepilot.live import LIVE_COLUMNS, LiveConfig
+from fepilot.recording.csvlog import COLUMNS, read_log
+from tests.live.conftest import wait_until
+
+
+def test_finite_run_logs_every_step_and_ends_with_zero(make_system):
+    system = make_system(control=True, duration=1.0)
+    assert system.wait(timeout=10.0)
+    system.stop()
+    log = read_log(system.log_path)
+    n = system.n_steps
+    assert n == 5
+    assert len(log["step"]) == n + 1  # every control step, then the halt row
+    assert list(log["step"]) == list(range(n + 1))
+    assert log["halt"][-1] == 1 and np.all(log["halt"][:-1] == 0)
+    assert log["chosen_v"][-1] == 0.0 and log["chosen_omega"][-1] == 0.0
+    with open(system.log_path, encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+    assert tuple(header) == COLUMNS + LIVE_COLUMNS
+    metrics = json.loads((system.out / "metrics.json").read_text())
+    assert metrics["steps"] == n + 1
+    assert metrics["live"]["stop_reason"] == "duration reached"
+    assert metrics["live"]["final_command"] == [0.0, 0.0]
+    assert (system.out / "config.toml").read_text().startswith("[rover]")
+
+
+def test_sim_time_and_true_pose_follow_the_vehicle(make_system):
+    system = make_system(ideal=True)
+    for _ in range(3):
+        system.submit("F", "test")
+        system.step_once()
+    log = read_log(system.log_path)
+    assert np.allclose(log["time"], np.arange(3) * system.params.dt)
+    # ideal testbed: the controller saw the ground truth, and x grows at v along +x
+    assert np.allclose(log["d"], log["d_true"]) and np.allclose(log["phi"], log["phi_true"])
+    x_next = system.vehicle.pose[0]
+    assert x_next > log["x"][-1]
+
+
+def test_every_logged_row_is_on_disk_before_the_next_step(make_system):
+    system = make_system()
+    for k in range(4):
+        system.step_once()
+        rows = system.log_path.read_text().strip().splitlines()
+        assert len(rows) == k + 2  # header + k + 1 rows, flushed
+
+
+class BrokenSensor:
+    """A sensor that fails, as a disconnected camera would."""
+
+    name = "broken"
+
+    def reset(self) -> None:
+        pass
+
+    def measure(self, *args, **kwargs):
+        raise RuntimeError("sensor unplugged")
+
+
+def test_a_fault_in_the_loop_stops_the_robot(make_system):
+    system = make_system(control=True)
+    system.submit("F", "test")
+    assert wait_until(lambda: system.step_index >= 2)
+    system.sensor = BrokenSensor()
+    assert system.wait(timeout=5.0)
+    system.stop()
+    assert system.fault is not None and "sensor unplugged" in system.fault
+    log = read_log(system.log_path)
+    assert log["halt"][-1] == 1 and log["chosen_v"][-1] == 0 and log["chosen_omega"][-1] == 0
+    assert system.metrics["live"]["fault"] == system.fault
+
+
+def test_pause_freezes_and_reset_restarts(make_system):
+    system = make_system(control=True)
+    system.submit("F", "test")
+    assert wait_until(lambda: system.step_index >= 3)
+    system.set_paused(True)
+    k = system.step_index
+    assert wait_until(lambda: system.state.latest()[0]["paused"])
+    frozen = system.vehicle.pose
+    assert not wait_until(lambda: system.step_index > k + 1, timeout=0.8)
+    assert system.vehicle.pose == frozen
+    system.request_reset()
+    system.set_paused(False)
+    assert wait_until(lambda: system.episode == 1 and system.step_index > k + 1)
+    log = read_log(system.log_path)
+    first = np.flatnonzero(log["episode"] == 1)[0]
+    assert (log["x"][first], log["y"][first], log["theta"][first]) == pytest.approx(
+        system.start_pose)
+
+
+def test_camera_frames_follow_the_sub_step_path(make_system):
+    system = make_system(ideal=True)
+    system.submit("F", "test")
+    system.step_once()
+    path = system.vehicle.path
+    assert path.shape == (round(system.params.dt / system.testbed.vehicle.substep) + 1, 3)
+    frame = system.frames.latest()
+    assert frame is not None and (frame.width, frame.height) == (640, 480)
+    assert frame.jpeg[:2] == b"\xff\xd8"
+    x = system.pose_now()[0]
+    assert path[0, 0] <= x <= path[-1, 0]
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="nonsense"):
+        LiveConfig.from_mapping({"nonsense": 1})
+    with pytest.raises(ValueError, match="camera_fps"):
+        LiveConfig(camera_fps=0)
+    with pytest.raises(ValueError, match="safe_mode"):
+        LiveConfig(safe_mode="panic")
+    with pytest.raises(ValueError, match="timeout_s"):
+        LiveConfig(timeout_s=math.nan)
+    assert "link_token" not in LiveConfig(link_token="x").to_dict()
