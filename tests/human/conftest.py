@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import pytest
 
-HANDS = Path("/work/shared/data/hands")
+from tests.paths import shared_dir
+
+HANDS = shared_dir() / "data" / "hands"
 
 
 def _labels() -> list[dict[str, str]]:
     path = HANDS / "labels.csv"
-    if not path.exists():
-        return []
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
 

@@ -61,11 +61,9 @@ def test_independent_md5_reproduces_the_published_std_msgs_sums() -> None:
 
 
 def test_shipped_msg_files_are_the_reference_definitions() -> None:
-    from pathlib import Path
+    from tests.paths import shared_dir
 
-    ref = Path("/work/shared/reference/duckietown_msgs")
-    if not ref.is_dir():
-        pytest.skip("reference definitions not present")
+    ref = shared_dir() / "reference" / "duckietown_msgs"
     for name in MESSAGE_NAMES:
         assert (MSG_DIR / f"{name}.msg").read_bytes() == (ref / f"{name}.msg").read_bytes()
 

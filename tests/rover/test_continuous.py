@@ -10,7 +10,9 @@ from fepilot.core.langevin import LangevinConfig
 from fepilot.rover.continuous import (
     RoverPotential,
     lane_cost_gradient,
+    langevin_act_batch,
     langevin_actions,
+    langevin_config,
     langevin_run,
     pick_action,
 )
@@ -199,8 +201,44 @@ def test_mode_pick_approaches_the_continuous_argmax(lap: Controller) -> None:
         pick_action(res, "median")
 
 
-def test_nonzero_action_cost_is_refused() -> None:
+def test_custom_action_cost_is_refused_and_the_progress_cost_is_included() -> None:
     ctrl = Controller(Controller.from_preset("full_lap").params,
                       action_cost=lambda u: 0.1 * u[:, 0])
     with pytest.raises(ValueError, match="action cost"):
         RoverPotential.from_controller(ctrl, np.zeros(2), "F")
+    prog = Controller.from_preset("full_lap", gamma_progress=1.0, feasibility_filter=False)
+    for x in STATES[:3]:
+        pot = RoverPotential.from_controller(prog, np.array(x), "L")
+        logits = -pot(prog.actions)
+        log_pi = logits - np.log(np.sum(np.exp(logits)))
+        np.testing.assert_allclose(log_pi, prog.policy(x, "L").log_probs, atol=1e-10)
+        u = random_actions(pot, 30)
+        u = u[np.abs(u[:, 0] - prog.params.v_ref) > 1e-3]  # away from the kink at v_ref
+        eps = 1e-7
+        fd = np.stack([(pot(u + eps * np.eye(2)[k]) - pot(u - eps * np.eye(2)[k])) / (2 * eps)
+                       for k in range(2)], axis=-1)
+        np.testing.assert_allclose(pot.grad(u), fd, rtol=1e-6, atol=1e-5)
+
+
+def test_batch_of_states_in_one_run(lap: Controller) -> None:
+    xs = np.array(STATES)
+    prefs = ["F", "L", "S", "none", "R"]
+    u = langevin_act_batch(lap, xs, prefs, np.random.default_rng(2),
+                           LangevinConfig(chains=500, steps=5, thin=5))
+    assert u.shape == (5, 2) and np.all(np.isfinite(u))
+    np.testing.assert_array_equal(u[2], [0.0, 0.0])
+    n = 200
+    fv = (np.arange(n) + 0.5) / n * lap.params.v_max
+    fw = -lap.params.omega_max + (np.arange(n) + 0.5) / n * 2 * lap.params.omega_max
+    V, W = np.meshgrid(fv, fw, indexing="ij")
+    fine = np.stack([V.ravel(), W.ravel()], axis=-1)
+    for i in (0, 1, 3, 4):
+        pot = RoverPotential.from_controller(lap, xs[i], prefs[i])
+        assert float(pot(u[i][None, :])[0]) - float(pot(fine).min()) < 0.1
+    one = langevin_act_batch(lap, xs, "F", np.random.default_rng(2), pick="sample")
+    assert one.shape == (5, 2)
+
+
+def test_config_from_params_keeps_one_state_per_chain(lap: Controller) -> None:
+    cfg = langevin_config(lap)
+    assert cfg.kept == 1 and cfg.method == "mala"
