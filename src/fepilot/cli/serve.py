@@ -53,6 +53,9 @@ def register(subparsers: Any) -> None:
                    help="without a driver: stop (default) or let the agent follow the lane")
     p.add_argument("--fps", type=float, default=20.0, help="camera stream rate (default 20)")
     p.add_argument("--no-console", action="store_true", help="run without the web console")
+    p.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                   help="also record the run as MCAP (Foxglove): pose, preference, policy, "
+                   "command, camera")
     p.add_argument("--open", action="store_true", help="open the console in a web browser")
     p.add_argument("--no-browser", action="store_true",
                    help="do not open a browser (the default; accepted for scripts)")
@@ -81,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         preset=args.preset, seed=args.seed, duration=args.duration, out=out, track=args.track,
         camera_fps=args.fps, link_host=args.link_host, link_port=args.link_port,
         link_token=args.link_token, timeout_s=args.timeout, safe_mode=args.safe_mode,
-        ideal=args.ideal,
+        ideal=args.ideal, mcap=args.mcap,
     )
     token = args.token
     if not args.no_console and token is None and not is_loopback(args.http_host):
@@ -125,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  console token   {token} (needed to drive; watching is open)",
                       flush=True)
         print(f"  logs            {out}/log.csv, metrics.json, config.toml", flush=True)
+        if args.mcap is not None:
+            print(f"  MCAP recording  {args.mcap}", flush=True)
         if config.duration != math.inf:
             print(f"  running for     {config.duration:g} s; Ctrl-C stops the robot", flush=True)
         else:

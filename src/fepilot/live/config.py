@@ -59,6 +59,8 @@ class LiveConfig:
         little of both).
     history_s : float
         Length of the state history kept for viewers (plots), s.
+    mcap : Path or None
+        Also record the run as an MCAP file (lane pose, preference, policy, command, camera).
     """
 
     preset: str = "full_lap"
@@ -77,10 +79,13 @@ class LiveConfig:
     safe_mode: str = "stop"
     ideal: bool = False
     history_s: float = 60.0
+    mcap: Path | None = None
 
     def __post_init__(self) -> None:
-        if self.out is not None and not isinstance(self.out, Path):
-            object.__setattr__(self, "out", Path(self.out))
+        for name in ("out", "mcap"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, Path):
+                object.__setattr__(self, name, Path(value))
         for name in ("duration", "straight_length", "substep", "camera_fps", "timeout_s",
                      "history_s"):
             value = getattr(self, name)

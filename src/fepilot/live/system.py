@@ -44,6 +44,7 @@ from fepilot.live.clock import Ticker
 from fepilot.live.config import LiveConfig
 from fepilot.live.frames import FrameStream, Pose, RenderFn
 from fepilot.recording.csvlog import RunLog
+from fepilot.recording.mcap import McapLog
 from fepilot.rover.controller import Controller
 from fepilot.rover.preferences import Preference
 from fepilot.sim.track import Track
@@ -120,6 +121,7 @@ class LiveSystem:
         self._rows: list[dict[str, Any]] = []
         self._path: list[NDArray[np.float64]] = [np.array([self.start_pose])]
         self.log: RunLog | None = None
+        self.mcap: McapLog | None = None
         self.out = config.out
         self.metrics: dict[str, Any] | None = None
         self._finalized = False
@@ -134,6 +136,10 @@ class LiveSystem:
 
     def open_logs(self) -> None:
         """Create the output folder, config.toml and log.csv (called by :meth:`start`)."""
+        if self.config.mcap is not None and self.mcap is None:
+            self.mcap = McapLog(self.config.mcap, metadata={"run": "live",
+                                                            "preset": self.config.preset})
+            self.mcap.attach(0.0, "config.toml", self.config_toml())
         if self.out is None or self.log is not None:
             return
         self.out.mkdir(parents=True, exist_ok=True)
@@ -293,6 +299,12 @@ class LiveSystem:
             "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms,
         }
         self._log_row(row, truth.s)
+        if self.mcap is not None:
+            frame = self.frames.latest()
+            self.mcap.control_step(
+                t, d=d, phi=phi, preference=pref, actions=pol.actions, probs=pol.probs, v=v,
+                omega=omega, barrier=pol.barrier, truth=(truth.d, truth.phi),
+                jpeg=None if frame is None else frame.jpeg)
         self.command = (v, omega)
         self.vehicle.step(v, omega)  # held for dt, integrated at the vehicle's sub-step
         self._motion = (now, self.vehicle.path.copy())
@@ -365,6 +377,9 @@ class LiveSystem:
         self._publish_idle()
         if self.log is not None:
             self.log.close()
+        if self.mcap is not None:
+            self.mcap.command(self.step_index * self.params.dt, 0.0, 0.0, barrier=False)
+            self.mcap.close()
         self.write_metrics()
 
     def _halt_row(self) -> None:

@@ -310,6 +310,40 @@ class McapLog:
             raise ValueError("JPEG encoding failed")
         self._image_bytes(t, buf.tobytes(), "jpeg", topic, frame_id)
 
+    def jpeg(
+        self, t: float, data: bytes, *, topic: str = TOPICS["image"], frame_id: str = "camera"
+    ) -> None:
+        """Log an already JPEG-encoded camera frame as a CompressedImage (no re-encoding)."""
+        if not data.startswith(b"\xff\xd8"):
+            raise ValueError("not JPEG data (missing the SOI marker)")
+        self._image_bytes(t, data, "jpeg", topic, frame_id)
+
+    def control_step(
+        self,
+        t: float,
+        *,
+        d: float,
+        phi: float,
+        preference: object,
+        actions: ArrayLike,
+        probs: ArrayLike,
+        v: float,
+        omega: float,
+        barrier: bool,
+        truth: tuple[float, float] | None = None,
+        jpeg: bytes | None = None,
+    ) -> None:
+        """Log one control step: lane pose (and ground truth), preference, policy, command and
+        (optionally) the camera frame the step saw."""
+        self.lane_pose(t, d, phi)
+        if truth is not None:
+            self.lane_pose(t, truth[0], truth[1], topic="/lane_pose/truth")
+        self.preference(t, preference)
+        self.policy(t, actions, probs, chosen=(v, omega), barrier=barrier)
+        self.command(t, v, omega, barrier=barrier)
+        if jpeg is not None:
+            self.jpeg(t, jpeg)
+
     def _image_bytes(self, t: float, data: bytes, fmt: str, topic: str, frame_id: str) -> None:
         payload = {
             "timestamp": _stamp(self._time_ns(t)),
