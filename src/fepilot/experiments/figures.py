@@ -153,9 +153,10 @@ def plot_trajectory(result: RunResult, path: str | Path) -> Path:
         ax.set_title("Trajectory on the straight road (lateral axis stretched)", fontsize=11)
     else:
         ax.set_aspect("equal")
-        m = result.arrays
+        xy = result.path[:, :2]
+        driven = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))  # path length, as distance_m
         ax.set_title(f"Trajectory on the loop ({track.geometry.outer_size[0]:.2f} m x "
-                     f"{track.geometry.outer_size[1]:.2f} m), {float(m['s'][-1] - m['s'][0]):.1f}"
+                     f"{track.geometry.outer_size[1]:.2f} m), {driven:.1f}"
                      f" m driven in {result.duration:.0f} s", fontsize=11)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
