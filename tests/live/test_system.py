@@ -122,3 +122,21 @@ def test_config_is_validated():
     with pytest.raises(ValueError, match="timeout_s"):
         LiveConfig(timeout_s=math.nan)
     assert "link_token" not in LiveConfig(link_token="x").to_dict()
+
+
+def test_langevin_sampler_drives_the_live_loop(make_system):
+    from fepilot import Controller
+    from fepilot.live import LiveConfig, LiveSystem
+
+    ctrl = Controller.from_preset("full_lap", sampler="langevin")
+    system = LiveSystem(LiveConfig(link_port=0, camera_fps=15.0), controller=ctrl).start(
+        control=False)
+    try:
+        system.submit("F", "test")
+        snaps = [system.step_once() for _ in range(5)]
+    finally:
+        system.stop()
+    v = np.array([s["chosen"]["v"] for s in snaps])
+    # Continuous actions (off the grid) near u_ref = (0.2, 0) on the first straight.
+    assert np.all(np.isfinite(v)) and np.all(np.abs(v - 0.2) < 0.05)
+    assert not np.all(np.isin(v, ctrl.actions[:, 0]))

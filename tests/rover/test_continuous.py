@@ -9,6 +9,7 @@ from fepilot import Controller
 from fepilot.core.langevin import LangevinConfig
 from fepilot.rover.continuous import (
     RoverPotential,
+    lane_cost_and_gradient,
     lane_cost_gradient,
     langevin_act_batch,
     langevin_actions,
@@ -91,6 +92,7 @@ def test_lane_cost_gradient_in_the_barrier_region(lap: Controller) -> None:
     fd = np.stack([(lap.cost(x + eps * np.eye(2)[k]) - lap.cost(x - eps * np.eye(2)[k]))
                    / (2 * eps) for k in range(2)], axis=-1)
     np.testing.assert_allclose(lane_cost_gradient(lap.cost, x), fd, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(lane_cost_and_gradient(lap.cost, x)[0], lap.cost(x), rtol=1e-14)
 
 
 # --- the exact density -----------------------------------------------------------------------

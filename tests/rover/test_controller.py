@@ -227,3 +227,39 @@ def test_progress_reward_is_the_documented_action_cost():
     assert Controller.from_preset("full_lap").act(np.zeros(2), "R") == (0.0, 0.0)
     assert prog.act(np.zeros(2), "R")[0] == 0.2
     assert prog.act(np.zeros(2), "F") == (0.2, 0.0)
+
+
+def test_sample_on_the_grid_follows_the_policy():
+    ctrl = Controller.from_preset("full_lap")
+    x = np.array([0.03, -0.2])
+    probs = ctrl.policy(x, "L").probs
+    draws = ctrl.sample(x, "L", 100_000, rng=np.random.default_rng(0))
+    assert draws.shape == (100_000, 2)
+    # Map each draw back to its grid index and compare frequencies with pi*.
+    idx = {tuple(a): i for i, a in enumerate(ctrl.actions)}
+    freq = np.bincount([idx[tuple(d)] for d in draws], minlength=ctrl.M) / len(draws)
+    assert 0.5 * np.abs(freq - probs).sum() < 0.02
+    assert np.all(ctrl.sample(x, "S", 7) == 0.0)
+    with pytest.raises(ValueError, match="sampler"):
+        ctrl.sample(x, "F", 3, sampler="gibbs")
+    with pytest.raises(ValueError, match="positive integer"):
+        ctrl.sample(x, "F", 0)
+
+
+def test_langevin_sampler_in_act_and_sample():
+    ctrl = Controller.from_preset("full_lap", sampler="langevin")
+    x = np.array([0.0, 0.0])
+    u = ctrl.sample(x, "F", 1000, sampler="langevin", rng=np.random.default_rng(1))
+    p = ctrl.params
+    assert u.shape == (1000, 2)
+    assert np.all((u[:, 0] >= 0) & (u[:, 0] <= p.v_max) & (np.abs(u[:, 1]) <= p.omega_max))
+    again = ctrl.sample(x, "F", 1000, sampler="langevin", rng=np.random.default_rng(1))
+    np.testing.assert_array_equal(u, again)
+    # The mode of the continuous pi* under Forward at the lane centre is near u_ref = (0.2, 0).
+    v, w = ctrl.act(x, "F", rng=np.random.default_rng(2))
+    assert abs(v - 0.2) < 0.04 and abs(w) < 0.4
+    assert ctrl.act(x, "S") == (0.0, 0.0)
+    batch = ctrl.act_batch(np.zeros((3, 2)), ["F", "S", "L"], rng=np.random.default_rng(3))
+    assert batch.shape == (3, 2) and tuple(batch[1]) == (0.0, 0.0)
+    with pytest.raises(ValueError, match="langevin_pick"):
+        Controller.from_preset("full_lap", langevin_pick="median")

@@ -53,6 +53,8 @@ def register(subparsers: Any) -> None:
                    help="without a driver: stop (default) or let the agent follow the lane")
     p.add_argument("--fps", type=float, default=20.0, help="camera stream rate (default 20)")
     p.add_argument("--no-console", action="store_true", help="run without the web console")
+    p.add_argument("--sampler", choices=("argmax", "random", "langevin"), default=None,
+                   help="how the action is drawn from pi* (default: the preset's, argmax)")
     p.add_argument("--mcap", type=Path, default=None, metavar="FILE",
                    help="also record the run as MCAP (Foxglove): pose, preference, policy, "
                    "command, camera")
@@ -90,7 +92,11 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_console and token is None and not is_loopback(args.http_host):
         token = secrets.token_urlsafe(12)
     sys.setswitchinterval(0.001)  # let the control thread take the GIL back promptly
-    system = LiveSystem(config)
+    from fepilot import Controller
+
+    overrides = {} if args.sampler is None else {"sampler": args.sampler}
+    controller = Controller.from_preset(args.preset, seed=args.seed, **overrides)
+    system = LiveSystem(config, controller=controller)
     console = None
     stop_signal: list[str] = []
 

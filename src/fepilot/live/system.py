@@ -285,6 +285,11 @@ class LiveSystem:
         if self.params.sampler == "random" and not pol.bypassed:
             index = int(sample_index(pol.log_probs, self._policy_rng))  # u ~ pi*(u|x)
             v, omega = float(pol.actions[index, 0]), float(pol.actions[index, 1])
+        elif self.params.sampler == "langevin" and not pol.bypassed:
+            # Continuous actions from Langevin chains (Remark on Langevin); the grid policy
+            # above is still what the console shows.
+            v, omega = self.controller.act(x, pref, rng=self._policy_rng)
+            index = -1
         if not (math.isfinite(v) and math.isfinite(omega)):  # never send NaN
             v, omega = 0.0, 0.0
         compute_ms = 1e3 * (time.perf_counter() - t_in)

@@ -16,8 +16,11 @@ phi' = phi + omega dt:
   d d'/d omega = v dt^2 / 2 (sinc'(h) sin(phi + h) + sinc(h) cos(phi + h)),
   d phi'/d v = 0,  d phi'/d omega = dt.
 
-The box contains actions the wheels cannot produce (the grid's feasibility filter drops them);
-like the brief, this module samples the whole box. The models and parameters of a
+The progress action cost c_u = -gamma_progress min(v, v_ref) / v_ref of ``RoverParams`` is
+included (gradient -gamma_progress / v_ref below v_ref, 0 above); a custom action cost, known on
+the grid alone, is refused. The box contains actions the wheels cannot produce (the grid's
+feasibility filter drops them); as the issue asks, this module samples the whole box U. The
+models and parameters of a
 :class:`~fepilot.rover.controller.Controller` are only read.
 
 Shapes: x (2,) or (S, 2) states; u (..., C, 2) actions, C per state (chains or grid points).
@@ -29,13 +32,13 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import expit, logsumexp
 
-from fepilot.core.gaussian import gauss_hermite_expectation
 from fepilot.core.langevin import LangevinConfig, LangevinResult, langevin_sample
 from fepilot.rover.cost import LaneCost
 from fepilot.rover.preferences import Preference, u_ref_of
@@ -57,18 +60,36 @@ def _sinc_and_derivative(h: FloatArray) -> tuple[FloatArray, FloatArray]:
     return np.sinc(h / np.pi), np.where(small, series, exact)
 
 
-def lane_cost_gradient(cost: LaneCost, x: FloatArray) -> FloatArray:
-    """grad_x c(x) of the lane cost c = c_err + c_barrier, (..., 2) -> (..., 2)."""
+def lane_cost_and_gradient(cost: LaneCost, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """c(x) and grad_x c(x) of the lane cost c = c_err + c_barrier, (..., 2) -> (...), (..., 2)."""
     d_bar = x[..., 0] / cost.d_scale
     phi_bar = x[..., 1] / cost.phi_scale
     # c_err = gamma_d d_bar^2 + gamma_phi phi_bar^2 + gamma_c d_bar phi_bar (Sec. IV-B)
+    c = cost.gamma_d * d_bar * d_bar + cost.gamma_phi * phi_bar * phi_bar
+    c = c + cost.gamma_c * d_bar * phi_bar
     dc_dd = (2.0 * cost.gamma_d * d_bar + cost.gamma_c * phi_bar) / cost.d_scale
     dc_dphi = (2.0 * cost.gamma_phi * phi_bar + cost.gamma_c * d_bar) / cost.phi_scale
-    # c_barrier = gamma_b s^2, s = softplus(z) / beta, z = beta (|d_bar| - d_th): ds/dz = expit / beta
+    # c_barrier = gamma_b s^2, s = softplus(z) / beta, z = beta (|d_bar| - d_th); ds/dz = expit/beta
     z = cost.beta * (np.abs(d_bar) - cost.d_th)
     s = np.logaddexp(0.0, z) / cost.beta
+    c = c + cost.gamma_barrier * s * s
     dc_dd = dc_dd + 2.0 * cost.gamma_barrier * s * expit(z) * np.sign(d_bar) / cost.d_scale
-    return np.stack([dc_dd, dc_dphi], axis=-1)
+    return np.asarray(c, dtype=np.float64), np.stack([dc_dd, dc_dphi], axis=-1)
+
+
+def lane_cost_gradient(cost: LaneCost, x: FloatArray) -> FloatArray:
+    """grad_x c(x) of the lane cost, (..., 2) -> (..., 2)."""
+    return lane_cost_and_gradient(cost, x)[1]
+
+
+@lru_cache(maxsize=8)
+def _standard_normal_rule(order: int) -> tuple[FloatArray, FloatArray]:
+    """Tensor Gauss-Hermite nodes (K^2, 2) and weights (K^2,) for E over N(0, I_2)."""
+    t, w = np.polynomial.hermite.hermgauss(order)
+    nodes_1d, weights_1d = np.sqrt(2.0) * t, w / np.sqrt(np.pi)  # x = sqrt(2) t
+    A, B = np.meshgrid(nodes_1d, nodes_1d, indexing="ij")
+    WA, WB = np.meshgrid(weights_1d, weights_1d, indexing="ij")
+    return np.stack([A.ravel(), B.ravel()], axis=-1), (WA * WB).ravel()
 
 
 @dataclass(frozen=True)
@@ -94,6 +115,8 @@ class RoverPotential:
     gh_order: int
     lower: FloatArray  # (2,) = (0, -omega_max)
     upper: FloatArray  # (2,) = (v_max, omega_max)
+    gamma_progress: float = 0.0  # action cost c_u = -gamma_progress min(v, v_ref) / v_ref
+    v_ref: float = 0.2  # m/s, the cruise speed of that action cost
 
     @classmethod
     def from_controller(
@@ -117,8 +140,12 @@ class RoverPotential:
         weight = np.array([0.0 if q is Preference.NONE else 1.0 for q in prefs])
         if xs.ndim == 1:
             u_ref, weight = u_ref[0], weight[0]
-        if np.any(controller.action_cost_values != 0.0):
-            raise ValueError("continuous actions support a zero action cost c_u only")
+        gamma = float(getattr(p, "gamma_progress", 0.0))
+        progress = -gamma * np.minimum(controller.actions[:, 0], p.v_ref) / p.v_ref
+        if not np.allclose(controller.action_cost_values, progress, rtol=0.0, atol=1e-12):
+            raise ValueError("continuous actions support the progress action cost c_u = "
+                             "-gamma_progress min(v, v_ref) / v_ref only; a custom action cost "
+                             "is known on the grid alone")
         cost = controller.cost
         if not isinstance(cost, LaneCost):
             raise ValueError(f"continuous actions need the LaneCost, got {type(cost).__name__}")
@@ -131,6 +158,7 @@ class RoverPotential:
             b_q=gm.dt * coef[:, 4] + np.asarray(gm.intercept, dtype=np.float64), cost=cost,
             expectation=p.expectation, gh_order=p.gh_order,
             lower=np.array([0.0, -p.omega_max]), upper=np.array([p.v_max, p.omega_max]),
+            gamma_progress=gamma, v_ref=p.v_ref,
         )
 
     def _state(self) -> FloatArray:
@@ -178,16 +206,13 @@ class RoverPotential:
         g_v = ((dd_dv - A[0, 0]) * D0 - A[1, 0] * D1) / s2
         g_w = ((dd_dw - A[0, 1]) * D0 + (dt - A[1, 1]) * D1) / s2
         if self.expectation == "mean":
-            ec = self.cost(mu_p)  # c(mu_p), the authors' point estimate
-            g_c = lane_cost_gradient(self.cost, mu_p)
+            ec, g_c = lane_cost_and_gradient(self.cost, mu_p)  # c(mu_p), the authors' reading
         else:
-            ec = gauss_hermite_expectation(self.cost, mu_p, self.sigma_p, self.gh_order)  # E_p[c]
-            g_c = np.stack([
-                gauss_hermite_expectation(
-                    lambda pts, i=i: lane_cost_gradient(self.cost, pts)[..., i],
-                    mu_p, self.sigma_p, self.gh_order)
-                for i in range(2)
-            ], axis=-1)
+            nodes, weights = _standard_normal_rule(self.gh_order)
+            pts = mu_p[..., None, :] + self.sigma_p * nodes  # X' = mu_p + sigma_p z, (..., K^2, 2)
+            c_k, g_k = lane_cost_and_gradient(self.cost, pts)
+            ec = c_k @ weights  # E_p[c(X')] by Gauss-Hermite (Eq. twisted_cost)
+            g_c = np.einsum("...kj,k->...j", g_k, weights)  # E_p[grad c(X')]
         # grad E_p[c] = J_p^T E_p[grad c], the chain rule through mu_p
         g_v = g_v + dd_dv * g_c[..., 0]
         g_w = g_w + dd_dw * g_c[..., 0] + dt * g_c[..., 1]
@@ -198,6 +223,11 @@ class RoverPotential:
         neg_log_q = 0.5 * w * (zv * zv + zw * zw)  # -log q(u|x) + const (truncated Gaussian)
         g_v = g_v + w * zv / self.sigma_u[0]  # grad -log q = Sigma_u^-1 (u - u_ref)
         g_w = g_w + w * zw / self.sigma_u[1]
+        if self.gamma_progress:
+            slow = u[..., 0] < self.v_ref
+            # c_u = -gamma_progress min(v, v_ref) / v_ref, the progress reward (a kink at v_ref)
+            ec = ec - self.gamma_progress * np.minimum(u[..., 0], self.v_ref) / self.v_ref
+            g_v = g_v - np.where(slow, self.gamma_progress / self.v_ref, 0.0)
         phi = kl + ec + neg_log_q  # Phi = l~ - log q (Remark on Langevin dynamics)
         return np.asarray(phi, dtype=np.float64), np.stack([g_v, g_w], axis=-1)
 
@@ -253,14 +283,21 @@ class RoverPotential:
 
 
 def langevin_config(controller: Controller) -> LangevinConfig:
-    """The sampler settings of a controller's parameters (``langevin_*`` fields when present)."""
+    """The sampler settings of a controller's parameters.
+
+    Reads the ``langevin_method, langevin_step, langevin_steps, langevin_burn_in,
+    langevin_chains`` fields of ``RoverParams`` (the defaults of :class:`LangevinConfig` for any
+    that a parameter set lacks); every chain keeps only its last state (``thin = steps``).
+    """
     p = controller.params
     defaults = LangevinConfig()
+    steps = getattr(p, "langevin_steps", defaults.steps)
     return LangevinConfig(
         method=getattr(p, "langevin_method", defaults.method),
         step=getattr(p, "langevin_step", defaults.step),
-        steps=getattr(p, "langevin_steps", defaults.steps),
+        steps=steps,
         burn_in=getattr(p, "langevin_burn_in", defaults.burn_in),
+        thin=steps,
         chains=getattr(p, "langevin_chains", defaults.chains),
     )
 
@@ -322,3 +359,32 @@ def pick_action(result: LangevinResult, rule: str = "mode") -> tuple[float, floa
     else:
         raise ValueError(f"pick rule must be one of {PICKS}, got {rule!r}")
     return (float(u[0]), float(u[1]))
+
+
+def langevin_act_batch(
+    controller: Controller,
+    states: ArrayLike,
+    preferences: Preference | str | Sequence[Preference | str],
+    rng: np.random.Generator,
+    config: LangevinConfig | None = None,
+    pick: str = "mode",
+) -> FloatArray:
+    """Commands (N, 2) for N states at once, every state's chains run in one batch.
+
+    ``pick`` as in :func:`pick_action`; Stop rows are exactly (0, 0).
+    """
+    if pick not in PICKS:
+        raise ValueError(f"pick rule must be one of {PICKS}, got {pick!r}")
+    cfg = config if config is not None else langevin_config(controller)
+    pot = RoverPotential.from_controller(controller, states, preferences)
+    if pot.x.ndim != 2:
+        raise ValueError("langevin_act_batch takes states (N, 2)")
+    res = langevin_sample(pot, None, pot.lower, pot.upper, rng, cfg, batch_shape=(len(pot.x),),
+                          phi_and_grad=pot.phi_and_grad)
+    u = res.mode() if pick == "mode" else res.final[:, 0, :]
+    if isinstance(preferences, (str, Preference)):
+        stop = np.full(len(pot.x), Preference.parse(preferences) is Preference.STOP)
+    else:
+        stop = np.array([Preference.parse(q) is Preference.STOP for q in preferences])
+    u = np.where(stop[:, None], 0.0, u)  # Stop bypasses the policy
+    return np.asarray(u, dtype=np.float64)

@@ -20,6 +20,13 @@ from fepilot.core.loss import combined_loss
 from fepilot.core.policy import integrated_policy
 from fepilot.core.protocols import ActionCost
 from fepilot.core.sampling import argmax_index, sample_index
+from fepilot.rover.continuous import (
+    langevin_act_batch,
+    langevin_actions,
+    langevin_config,
+    langevin_run,
+    pick_action,
+)
 from fepilot.rover.cost import LaneCost
 from fepilot.rover.grid import DiffDriveLimits, action_grid
 from fepilot.rover.kinematics import UnicycleLaneModel
@@ -323,6 +330,9 @@ class Controller:
         """Commands (N, 2) for N states (agents) at once; Stop rows are exactly (0, 0)."""
         xs = _check_states(states, batch=True)
         prefs = self._prefs(preferences, len(xs))
+        if self.params.sampler == "langevin":  # all states' chains in one batch
+            return langevin_act_batch(self, xs, prefs, rng if rng is not None else self._rng,
+                                      langevin_config(self), self.params.langevin_pick)
         if self.params.sampler == "random":
             log_probs = self.log_policy_batch(xs, prefs)
             idx = sample_index(log_probs, rng if rng is not None else self._rng)
@@ -352,12 +362,44 @@ class Controller:
         pref = Preference.parse(preference)
         if pref is Preference.STOP:
             return (0.0, 0.0)
+        if self.params.sampler == "langevin":  # continuous pi* on the box (docs/langevin.md)
+            res = langevin_run(self, xs, pref, rng if rng is not None else self._rng,
+                               langevin_config(self))
+            return pick_action(res, self.params.langevin_pick)
         if self.params.sampler == "random":
             log_probs = self.log_policy_batch(xs[None, :], pref)[0]
             index = int(sample_index(log_probs, rng if rng is not None else self._rng))
         else:
             index = self._argmax_index(xs, pref)  # the paper's choice: the most probable action
         return (float(self.actions[index, 0]), float(self.actions[index, 1]))
+
+    def sample(
+        self,
+        x: ArrayLike,
+        preference: Preference | str,
+        n: int,
+        sampler: str = "grid",
+        rng: np.random.Generator | None = None,
+    ) -> FloatArray:
+        """n actions (n, 2) drawn from pi*(u|x) for lane pose x = [d, phi].
+
+        ``sampler="grid"`` draws from pi* on the action grid; ``"langevin"`` draws continuous
+        actions on the box [0, v_max] x [-omega_max, omega_max] with the Langevin sampler set
+        by the ``langevin_*`` parameters. Stop bypasses the policy: n rows of exactly (0, 0).
+        """
+        xs = _check_states(x, batch=False)
+        pref = Preference.parse(preference)
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n must be a positive integer, got {n!r}")
+        gen = rng if rng is not None else self._rng
+        if sampler == "langevin":
+            return langevin_actions(self, xs, pref, int(n), gen, langevin_config(self))
+        if sampler != "grid":
+            raise ValueError(f"sampler must be 'grid' or 'langevin', got {sampler!r}")
+        if pref is Preference.STOP:
+            return np.zeros((int(n), 2))
+        log_probs = self.log_policy_batch(xs[None, :], pref)[0]
+        return np.asarray(self.actions[sample_index(log_probs, gen, size=int(n))], dtype=np.float64)
 
     def barrier(
         self, x: ArrayLike, preference: Preference | str, chosen: tuple[float, float] | None = None

@@ -16,7 +16,9 @@ from typing import Any
 
 from fepilot.core.loss import EXPECTATIONS
 
-SAMPLERS: tuple[str, ...] = ("argmax", "random")
+SAMPLERS: tuple[str, ...] = ("argmax", "random", "langevin")
+LANGEVIN_METHODS: tuple[str, ...] = ("mala", "ula")
+LANGEVIN_PICKS: tuple[str, ...] = ("mode", "sample")
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,15 @@ class RoverParams:
     # How E_p[c(X')] is evaluated: "mean" (authors' code) or "gauss-hermite" (Eq. twisted_cost).
     expectation: str = "mean"
     gh_order: int = 7  # Gauss-Hermite nodes per dimension
-    # Sampling from pi*: "argmax" (the paper) or "random".
+    # Sampling from pi*: "argmax" (the paper), "random" (a draw on the grid) or "langevin"
+    # (continuous actions on the box by Langevin chains, Remark on Langevin dynamics).
     sampler: str = "argmax"
+    langevin_method: str = "mala"  # "mala" (exact) or "ula" (unadjusted, bias O(step))
+    langevin_step: float = 0.05  # step size, in units of the squared box width per coordinate
+    langevin_steps: int = 5  # steps per control step from the stratified start (thin = steps)
+    langevin_burn_in: int = 0  # steps discarded first
+    langevin_chains: int = 1000  # chains per control step (one kept state each)
+    langevin_pick: str = "mode"  # "mode" (highest-density sample) or "sample" (one draw)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -79,6 +88,7 @@ class RoverParams:
         positive = (
             "dt", "v_max", "omega_max", "wheel_base", "wheel_speed_max", "v_ref", "omega_ref",
             "sigma_v", "sigma_omega", "sigma_p", "sigma_q", "d_scale", "phi_scale", "beta",
+            "langevin_step",
         )
         for name in positive:
             value = getattr(self, name)
@@ -89,7 +99,7 @@ class RoverParams:
             value = getattr(self, name)
             if not (0.0 <= value < float("inf")):
                 raise ValueError(f"parameter {name!r} must be >= 0 and finite, got {value!r}")
-        for name in ("M_v", "M_omega", "gh_order"):
+        for name in ("M_v", "M_omega", "gh_order", "langevin_steps", "langevin_chains"):
             if getattr(self, name) < 1:
                 raise ValueError(f"parameter {name!r} must be >= 1, got {getattr(self, name)!r}")
         if self.expectation not in EXPECTATIONS:
@@ -98,6 +108,15 @@ class RoverParams:
             )
         if self.sampler not in SAMPLERS:
             raise ValueError(f"parameter 'sampler' must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.langevin_burn_in < 0:
+            raise ValueError(
+                f"parameter 'langevin_burn_in' must be >= 0, got {self.langevin_burn_in!r}")
+        if self.langevin_method not in LANGEVIN_METHODS:
+            raise ValueError(f"parameter 'langevin_method' must be one of {LANGEVIN_METHODS}, "
+                             f"got {self.langevin_method!r}")
+        if self.langevin_pick not in LANGEVIN_PICKS:
+            raise ValueError(f"parameter 'langevin_pick' must be one of {LANGEVIN_PICKS}, "
+                             f"got {self.langevin_pick!r}")
 
     # --- construction -------------------------------------------------------------------------
     @classmethod

@@ -1,0 +1,307 @@
+"""The rover's camera: pinhole intrinsics, distortion, mount, image -> ground homography.
+
+Frames. The ground frame is the robot's: origin at the robot's reference point on the floor,
+``x`` forward, ``y`` left (metres), as in Duckietown's ground projection. Image points are pixel
+coordinates ``(u, v)`` of the raw (distorted) image; the homography ``H`` maps *rectified* pixel
+coordinates of an ``image_width x image_height`` image to ground points,
+``[X, Y, 1] ~ H [u_r, v_r, 1]``, exactly as Duckietown's extrinsic calibration stores it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from fepilot.rover.yamlmini import loads
+
+FloatArray = NDArray[np.float64]
+ArrayLike9 = tuple[float, ...] | list[float] | FloatArray
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where the camera sits on the robot (a camera given by height and pitch).
+
+    Attributes
+    ----------
+    height : float
+        Height of the optical centre above the floor, m.
+    pitch_deg : float
+        Downward tilt of the optical axis below the horizontal, degrees.
+    x_offset : float
+        Forward offset of the optical centre from the robot's reference point, m.
+    y_offset : float
+        Leftward offset, m.
+    """
+
+    height: float = 0.10
+    pitch_deg: float = 20.0
+    x_offset: float = 0.07
+    y_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.height) and self.height > 0):
+            raise ValueError(f"CameraMount.height must be positive, got {self.height!r}")
+        if not (math.isfinite(self.pitch_deg) and 0.0 < self.pitch_deg < 89.0):
+            raise ValueError(f"CameraMount.pitch_deg must be in (0, 89), got {self.pitch_deg!r}")
+        for name in ("x_offset", "y_offset"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"CameraMount.{name} must be finite")
+
+    def ground_to_camera(self) -> tuple[FloatArray, FloatArray]:
+        """Rotation R (3, 3) and translation t (3,) with p_cam = R p_robot + t."""
+        a = math.radians(self.pitch_deg)
+        z = np.array([math.cos(a), 0.0, -math.sin(a)])  # optical axis, robot frame
+        x = np.array([0.0, -1.0, 0.0])  # image right
+        y = np.cross(z, x)  # image down
+        R = np.stack([x, y, z])
+        C = np.array([self.x_offset, self.y_offset, self.height])
+        return R, -R @ C
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Intrinsics (pinhole + plumb-bob distortion) and the image -> ground homography.
+
+    Attributes
+    ----------
+    width, height : int
+        Image size the calibration refers to, pixels.
+    camera_matrix : tuple of 9 floats
+        Row-major K.
+    distortion : tuple of floats
+        Plumb-bob coefficients (k1, k2, p1, p2[, k3]); all zero for an ideal pinhole.
+    homography : tuple of 9 floats
+        Row-major H, rectified pixel -> ground (robot frame, m).
+    """
+
+    width: int
+    height: int
+    camera_matrix: tuple[float, ...]
+    distortion: tuple[float, ...]
+    homography: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.width, int) and isinstance(self.height, int)
+                and self.width > 0 and self.height > 0):
+            raise ValueError(
+                f"image size must be positive integers, got {self.width}x{self.height}")
+        if len(self.camera_matrix) != 9 or not all(map(math.isfinite, self.camera_matrix)):
+            raise ValueError("camera_matrix must have 9 finite entries")
+        if len(self.distortion) not in (0, 4, 5, 8) or not all(map(math.isfinite, self.distortion)):
+            raise ValueError("distortion must have 0, 4, 5 or 8 finite coefficients")
+        if len(self.homography) != 9 or not all(map(math.isfinite, self.homography)):
+            raise ValueError("homography must have 9 finite entries")
+        if abs(np.linalg.det(self.H)) < 1e-18:
+            raise ValueError("homography is singular")
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_mount(
+        cls,
+        camera_matrix: ArrayLike9,
+        width: int = 640,
+        height: int = 480,
+        mount: CameraMount | None = None,
+        distortion: tuple[float, ...] = (),
+    ) -> CameraCalibration:
+        """Intrinsics plus a camera given by its height, pitch and offsets."""
+        mount = mount or CameraMount()
+        K = np.asarray(camera_matrix, dtype=np.float64).reshape(3, 3)
+        R, t = mount.ground_to_camera()
+        G = K @ np.column_stack([R[:, 0], R[:, 1], t])  # ground (X, Y, 1) -> pixel, pinhole
+        H = np.linalg.inv(G)
+        H /= H[2, 2]
+        return cls(int(width), int(height), tuple(K.ravel().tolist()),
+                   tuple(float(c) for c in distortion), tuple(H.ravel().tolist()))
+
+    @classmethod
+    def from_fov(
+        cls,
+        width: int = 640,
+        height: int = 480,
+        hfov_deg: float = 92.0,
+        mount: CameraMount | None = None,
+        distortion: tuple[float, ...] = (),
+    ) -> CameraCalibration:
+        """A camera given only by image size, horizontal field of view, height and pitch.
+
+        Square pixels, principal point at the image centre; ``hfov_deg`` is the field of view
+        of the pinhole model (before distortion).
+        """
+        if not (math.isfinite(hfov_deg) and 10.0 < hfov_deg < 170.0):
+            raise ValueError(f"hfov_deg must be in (10, 170), got {hfov_deg!r}")
+        f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)  # pinhole focal length, px
+        K = (f, 0.0, 0.5 * width, 0.0, f, 0.5 * height, 0.0, 0.0, 1.0)
+        return cls.from_mount(K, width, height, mount, distortion)
+
+    @classmethod
+    def default(cls) -> CameraCalibration:
+        """A Duckiebot-like camera: 640 x 480, f = 310 px, 0.10 m high, pitched 20 deg down,
+        mild barrel distortion."""
+        K = (310.0, 0.0, 320.0, 0.0, 310.0, 240.0, 0.0, 0.0, 1.0)
+        return cls.from_mount(K, 640, 480, CameraMount(), (-0.18, 0.03, 0.0, 0.0, 0.0))
+
+    @classmethod
+    def from_files(cls, intrinsic: str | Path, extrinsic: str | Path) -> CameraCalibration:
+        """Read Duckietown's ``camera_intrinsic/<robot>.yaml`` and ``camera_extrinsic/...yaml``.
+
+        The intrinsic file has ROS camera_info keys ``image_width``, ``image_height``,
+        ``camera_matrix`` (``data``: 9 numbers) and ``distortion_coefficients`` (``data``);
+        the extrinsic file has ``homography`` (9 numbers, rectified pixel -> ground).
+        """
+        intr = _read_yaml(intrinsic)
+        extr = _read_yaml(extrinsic)
+        width = _require(intr, "image_width", intrinsic)
+        height = _require(intr, "image_height", intrinsic)
+        K = _matrix_data(_require(intr, "camera_matrix", intrinsic), 9, "camera_matrix", intrinsic)
+        dist_field = intr.get("distortion_coefficients")
+        D = () if dist_field is None else _matrix_data(dist_field, None, "distortion_coefficients",
+                                                       intrinsic)
+        H = _matrix_data(_require(extr, "homography", extrinsic), 9, "homography", extrinsic)
+        if not (isinstance(width, int) and isinstance(height, int)):
+            raise ValueError(f"{intrinsic}: image_width and image_height must be integers")
+        return cls(width, height, K, D, H)
+
+    @classmethod
+    def load(cls, directory: str | Path, robot: str | None = None) -> CameraCalibration:
+        """Load from a Duckietown calibration directory.
+
+        Looks for ``camera_intrinsic/<robot>.yaml`` and ``camera_extrinsic/<robot>.yaml`` under
+        ``directory`` (``robot`` defaults to the only file there, else ``default``), or for
+        ``intrinsic.yaml`` / ``extrinsic.yaml`` directly inside it.
+        """
+        root = Path(directory)
+        if not root.is_dir():
+            raise FileNotFoundError(f"calibration directory {root} does not exist")
+        flat_i, flat_e = root / "intrinsic.yaml", root / "extrinsic.yaml"
+        if flat_i.is_file() and flat_e.is_file():
+            return cls.from_files(flat_i, flat_e)
+        return cls.from_files(_pick(root / "camera_intrinsic", robot),
+                              _pick(root / "camera_extrinsic", robot))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def K(self) -> FloatArray:
+        """Camera matrix (3, 3)."""
+        return np.asarray(self.camera_matrix, dtype=np.float64).reshape(3, 3)
+
+    @property
+    def D(self) -> FloatArray:
+        """Distortion coefficients (n,)."""
+        return np.asarray(self.distortion, dtype=np.float64)
+
+    @property
+    def H(self) -> FloatArray:
+        """Homography (3, 3), rectified pixel -> ground."""
+        return np.asarray(self.homography, dtype=np.float64).reshape(3, 3)
+
+    @property
+    def _floor_sign(self) -> float:
+        """Sign of H's third row on the floor side of the horizon (the image's bottom centre
+        always sees the floor for a camera pitched down)."""
+        w = self.H[2] @ np.array([self.K[0, 2], self.height - 1.0, 1.0])
+        return 1.0 if w >= 0 else -1.0
+
+    @property
+    def has_distortion(self) -> bool:
+        """Whether any distortion coefficient is non-zero."""
+        return any(c != 0.0 for c in self.distortion)
+
+    # ------------------------------------------------------------------ mappings
+    def rectify(self, uv: FloatArray) -> FloatArray:
+        """Raw pixel coordinates (N, 2) -> rectified pixel coordinates (N, 2)."""
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        if not self.has_distortion or len(uv) == 0:
+            return uv.copy()
+        out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.D, P=self.K)
+        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+    def image_to_ground(self, uv: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Raw pixels (N, 2) -> ground points (N, 2) in the robot frame, and a validity mask.
+
+        A point is invalid when its ray does not meet the floor in front of the camera.
+        """
+        r = self.rectify(uv)
+        p = np.column_stack([r, np.ones(len(r))]) @ self.H.T  # [X, Y, w] ~ H [u, v, 1]
+        w = p[:, 2]
+        ok = w * self._floor_sign > 1e-12  # H has an arbitrary scale: orient by the floor side
+        ws = np.where(ok, w, 1.0)
+        return p[:, :2] / ws[:, None], ok
+
+    def ground_to_image(self, xy: FloatArray) -> FloatArray:
+        """Ground points (N, 2) -> raw pixel coordinates (N, 2) (points must be visible)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        q = np.column_stack([xy, np.ones(len(xy))]) @ np.linalg.inv(self.H).T
+        r = q[:, :2] / q[:, 2:3]
+        if not self.has_distortion:
+            return r
+        Kinv = np.linalg.inv(self.K)
+        n = np.column_stack([r, np.ones(len(r))]) @ Kinv.T
+        pts, _ = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.D)
+        return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+
+    def scaled(self, width: int, height: int) -> CameraCalibration:
+        """The same camera for a resized image (intrinsics and homography rescaled)."""
+        if (width, height) == (self.width, self.height):
+            return self
+        sx, sy = width / self.width, height / self.height
+        S = np.diag([sx, sy, 1.0])
+        K = S @ self.K
+        H = self.H @ np.linalg.inv(S)  # new rectified pixel -> old rectified pixel -> ground
+        return CameraCalibration(int(width), int(height), tuple(K.ravel().tolist()),
+                                 self.distortion, tuple((H / H[2, 2]).ravel().tolist()))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (for logs)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+
+def _read_yaml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"calibration file {p} does not exist")
+    try:
+        return loads(p.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise ValueError(f"{p}: {exc}") from None
+
+
+def _require(data: dict[str, Any], key: str, path: str | Path) -> Any:
+    if key not in data:
+        raise ValueError(f"{path}: missing key {key!r}")
+    return data[key]
+
+
+def _matrix_data(value: Any, n: int | None, name: str, path: str | Path) -> tuple[float, ...]:
+    data = value.get("data") if isinstance(value, dict) else value
+    if not isinstance(data, list):
+        raise ValueError(f"{path}: {name} must be a list of numbers (or have a 'data' list)")
+    try:
+        out = tuple(float(v) for v in data)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: {name} contains a non-number") from None
+    if n is not None and len(out) != n:
+        raise ValueError(f"{path}: {name} must have {n} numbers, got {len(out)}")
+    return out
+
+
+def _pick(folder: Path, robot: str | None) -> Path:
+    if robot is not None:
+        return folder / f"{robot}.yaml"
+    files = sorted(folder.glob("*.yaml"))
+    if len(files) == 1:
+        return files[0]
+    if (folder / "default.yaml").is_file():
+        return folder / "default.yaml"
+    raise FileNotFoundError(
+        f"cannot choose a calibration file in {folder}: found {[f.name for f in files]}; "
+        "pass the robot name"
+    )
