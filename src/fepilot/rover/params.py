@@ -94,7 +94,9 @@ class RoverParams:
             value = getattr(self, name)
             if not (0.0 < value < float("inf")):
                 raise ValueError(f"parameter {name!r} must be positive and finite, got {value!r}")
-        nonneg = ("wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th", "gamma_progress")
+        nonneg = (
+            "wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th", "gamma_progress",
+        )
         for name in nonneg:
             value = getattr(self, name)
             if not (0.0 <= value < float("inf")):
