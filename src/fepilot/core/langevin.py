@@ -20,15 +20,16 @@ of u, K the samples kept per chain. Phi maps (..., C, m) -> (..., C); grad Phi m
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
+
+from fepilot.core.config import check_keys
 
 FloatArray = NDArray[np.float64]
 Potential = Callable[[FloatArray], FloatArray]
@@ -112,12 +113,7 @@ class LangevinConfig:
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> LangevinConfig:
         """Build from a mapping; an unknown key raises ``ValueError`` naming it."""
-        known = [f.name for f in fields(cls)]
-        for key in values:
-            if key not in known:
-                close = difflib.get_close_matches(key, known, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise ValueError(f"unknown LangevinConfig key {key!r}{hint}")
+        check_keys(cls, values)
         return cls(**dict(values))
 
 

@@ -11,12 +11,13 @@ recognizer is created, never when this package is imported.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fepilot.core.config import check_keys
 from fepilot.human.hand import FingerStates, HandGeometry, finger_measures, finger_states
 from fepilot.human.hand import palm_facing as _palm_facing
 from fepilot.human.mapping import CommandSmoother, GestureMapping
@@ -68,10 +69,7 @@ class GestureConfig:
     def from_dict(cls, values: dict[str, Any]) -> GestureConfig:
         """Build from a mapping (``mapping`` / ``geometry`` may be nested dicts); unknown keys
         are errors naming the key."""
-        known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ValueError(f"unknown GestureConfig key {key!r}; known: {sorted(known)}")
+        check_keys(cls, values)
         kw = dict(values)
         if isinstance(kw.get("mapping"), dict):
             kw["mapping"] = GestureMapping.from_dict(kw["mapping"])

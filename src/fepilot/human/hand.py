@@ -29,6 +29,8 @@ from dataclasses import astuple, dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fepilot.core.config import check_keys
+
 __all__ = [
     "FINGERS",
     "FingerStates",
@@ -99,10 +101,7 @@ class HandGeometry:
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> HandGeometry:
         """Build from a mapping; an unknown key is an error naming it."""
-        known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ValueError(f"unknown HandGeometry key {key!r}; known: {sorted(known)}")
+        check_keys(cls, values)
         return cls(**values)
 
 

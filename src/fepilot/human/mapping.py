@@ -11,6 +11,7 @@ from collections import Counter, deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from fepilot.core.config import check_keys
 from fepilot.human.hand import FingerStates
 from fepilot.rover.preferences import Preference
 
@@ -66,10 +67,7 @@ class GestureMapping:
     @classmethod
     def from_dict(cls, values: Mapping[str, object]) -> GestureMapping:
         """Build from a TOML/JSON-like mapping; an unknown key is an error naming it."""
-        known = {"table", "other", "no_hand"}
-        for key in values:
-            if key not in known:
-                raise ValueError(f"unknown GestureMapping key {key!r}; known: {sorted(known)}")
+        check_keys(cls, values, known=("table", "other", "no_hand"))
         return cls(**values)  # type: ignore[arg-type]
 
     def command(self, fingers: FingerStates | None) -> Preference | None:

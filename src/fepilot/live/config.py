@@ -8,6 +8,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from fepilot.core.config import check_keys
+
 TRACKS: tuple[str, ...] = ("loop", "straight")
 SAFE_MODES: tuple[str, ...] = ("stop", "agent")
 
@@ -111,10 +113,7 @@ class LiveConfig:
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> LiveConfig:
         """Build from a mapping; an unknown key is an error that names it."""
-        known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ValueError(f"unknown LiveConfig key {key!r}")
+        check_keys(cls, values)
         return cls(**values)
 
     def to_dict(self) -> dict[str, Any]:

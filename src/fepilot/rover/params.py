@@ -7,13 +7,13 @@ a value of the wrong type or range is a ``ValueError`` that names the field.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from fepilot.core.config import check_keys
 from fepilot.core.loss import EXPECTATIONS
 
 SAMPLERS: tuple[str, ...] = ("argmax", "random", "langevin")
@@ -129,12 +129,11 @@ class RoverParams:
     @classmethod
     def from_mapping(cls, values: dict[str, Any], source: str = "parameters") -> RoverParams:
         """Build from a flat mapping; unknown keys raise ``ValueError`` naming them."""
-        known = set(cls.field_names())
-        for key in values:
-            if key not in known:
-                close = difflib.get_close_matches(key, sorted(known), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise ValueError(f"unknown parameter {key!r} in {source}{hint}")
+        try:
+            check_keys(cls, values)
+        except ValueError as exc:
+            raise ValueError(f"{exc} in {source}".replace("unknown RoverParams key",
+                                                           "unknown parameter")) from None
         return cls(**values)
 
     @classmethod

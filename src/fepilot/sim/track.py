@@ -23,6 +23,8 @@ from typing import Any, Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fepilot.core.config import check_keys
+
 FloatArray = NDArray[np.float64]
 
 #: Arc pieces of a marking polygon span at most this angle (rad), so every polygon is convex.
@@ -84,10 +86,7 @@ class TrackGeometry:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrackGeometry:
         """Build from a mapping; an unknown key is an error that names it."""
-        known = {f.name for f in fields(cls)}
-        for key in data:
-            if key not in known:
-                raise ValueError(f"unknown TrackGeometry key {key!r}")
+        check_keys(cls, data)
         values = dict(data)
         if "outer_size" in values:
             values["outer_size"] = tuple(float(v) for v in values["outer_size"])

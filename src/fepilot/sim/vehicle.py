@@ -19,14 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fepilot.core.config import check_keys
+
 FloatArray = NDArray[np.float64]
-
-
-def _check_known(cls: type, data: dict[str, Any]) -> None:
-    known = {f.name for f in fields(cls)}
-    for key in data:
-        if key not in known:
-            raise ValueError(f"unknown {cls.__name__} key {key!r}")
 
 
 @dataclass(frozen=True)
@@ -83,7 +78,7 @@ class VehicleConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VehicleConfig:
         """Build from a mapping; an unknown key is an error that names it."""
-        _check_known(cls, data)
+        check_keys(cls, data)
         return cls(**data)
 
     @property
@@ -128,7 +123,7 @@ class SensingNoise:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SensingNoise:
         """Build from a mapping; an unknown key is an error that names it."""
-        _check_known(cls, data)
+        check_keys(cls, data)
         return cls(**data)
 
     def apply(self, d: float, phi: float, rng: np.random.Generator | None) -> tuple[float, float]:
