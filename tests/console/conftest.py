@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,16 +24,6 @@ class Served:
     @property
     def ws_url(self) -> str:
         return self.server.url.replace("http://", "ws://") + "ws"
-
-
-def wait_until(cond: Callable[[], bool], timeout: float = 5.0) -> bool:
-    """Poll ``cond`` until true or ``timeout`` s pass (a deadline for the test, not a claim)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import websockets
 
 from fepilot.live import is_loopback
 from fepilot.recording.csvlog import COLUMNS
-from tests.console.conftest import wait_until
+from tests.support import wait_until
 
 
 def test_state_and_config(serve):

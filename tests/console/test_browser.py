@@ -8,7 +8,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.console.conftest import wait_until
+from tests.support import wait_until
 
 pytestmark = pytest.mark.browser
 

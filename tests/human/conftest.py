@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from tests.paths import shared_dir
+from tests.support import shared_dir
 
 HANDS = shared_dir() / "data" / "hands"
 

@@ -3,29 +3,12 @@
 from __future__ import annotations
 
 import socket
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import pytest
 
 from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
-
-
-def until(cond: Callable[[], bool], timeout: float = 5.0) -> bool:
-    """Poll ``cond`` until true or ``timeout`` s (a deadline for slow CI, not a speed claim)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return cond()
-
-
-def connect(port: int) -> socket.socket:
-    s = socket.create_connection(("127.0.0.1", port), timeout=3.0)
-    s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    return s
 
 
 def read_line(s: socket.socket, timeout: float = 10.0) -> bytes:

@@ -13,8 +13,10 @@ from fepilot.link.client import LinkClient, parse_host_port
 from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
 from fepilot.rover.preferences import Preference
+from tests.support import connect
+from tests.support import wait_until as until
 
-from .conftest import connect, read_line, until
+from .conftest import read_line
 
 Served = tuple[PreferenceInbox, LinkServer]
 

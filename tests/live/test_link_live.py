@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from fepilot.recording.csvlog import read_log
-from tests.live.conftest import connect, wait_until
+from tests.support import connect, wait_until
 
 
 def test_raw_byte_is_used_by_the_next_control_step(make_system):

@@ -8,7 +8,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from fepilot.recording.csvlog import read_log
-from tests.live.conftest import wait_until
+from tests.support import wait_until
 
 
 def test_live_run_records_every_step_in_mcap(make_system, tmp_path):

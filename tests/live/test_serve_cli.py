@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fepilot.recording.csvlog import COLUMNS, read_log
-from tests.live.conftest import wait_until
+from tests.support import wait_until
 
 pytestmark = pytest.mark.slow
 

@@ -10,7 +10,7 @@ import pytest
 
 from fepilot.live import LIVE_COLUMNS, LiveConfig
 from fepilot.recording.csvlog import COLUMNS, read_log
-from tests.live.conftest import wait_until
+from tests.support import wait_until
 
 
 def test_finite_run_logs_every_step_and_ends_with_zero(make_system):

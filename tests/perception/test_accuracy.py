@@ -59,7 +59,5 @@ def test_median_heading(errors: np.ndarray) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="straight/curve transitions: phi p95 is about 0.32 rad, target 0.15",
-                   strict=True)
 def test_p95_heading(errors: np.ndarray) -> None:
     assert np.percentile(np.abs(errors[:, 1]), 95) <= 0.15

@@ -1,6 +1,7 @@
 """Votes and the histogram filter against independent geometry."""
 
 import numpy as np
+import pytest
 
 from fepilot.perception.detector import WHITE, YELLOW
 from fepilot.perception.lane_filter import (
@@ -10,6 +11,9 @@ from fepilot.perception.lane_filter import (
     LaneGeometry,
     votes,
 )
+from fepilot.perception.road_shape import RoadShapes
+from fepilot.perception.votes import SegmentFrame, shape_votes
+from fepilot.sim.track import Track
 
 
 def _segments_of_straight_lane(d: float, phi: float, g: LaneGeometry) -> GroundSegments:
@@ -63,3 +67,51 @@ def test_no_votes_becomes_unknown() -> None:
         f.predict(0.2, 0.1, 0.0)
         f.update(empty)
     assert not f.estimate().known
+
+
+def _edge_segments(tr: Track, x: float, y: float, th: float, s0: float) -> GroundSegments:
+    # independent: short chords of the four paint edges, from the track's own geometry
+    g = tr.geometry
+    yw, W, ww = g.yellow_width, g.lane_width, g.white_width
+    edges = [(-(yw / 2 + W), WHITE, False), (-(yw / 2 + W + ww), WHITE, True),
+             (-yw / 2, YELLOW, True), (yw / 2, YELLOW, False)]
+    R = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+    pts, col, left = [], [], []
+    for e, c, pl in edges:
+        for s in np.arange(s0 + 0.12, s0 + 0.55, 0.04):
+            a, _ = tr.centre_point(np.array([s, s + 0.004]), e)  # chord sagitta < 0.01 mm
+            pts.append((a - np.array([x, y])) @ R.T)
+            col.append(c)
+            left.append(pl)
+    return GroundSegments(np.array(pts), np.array(col), np.array(left), np.ones(len(pts)))
+
+
+def test_change_point_votes_refer_to_the_piece_under_the_robot() -> None:
+    tr = Track.loop()
+    joint = float(tr.s0[1])  # straight -> left curve of the right (outer) lane
+    k_lane = float(tr.lane_pose(*tr.pose_at(joint + 0.1)).curvature)
+    g = LaneGeometry()
+    for ahead in (0.1, 0.24):
+        x, y, th = tr.pose_at(joint - ahead, 0.02, 0.1)
+        truth = tr.lane_pose(x, y, th)
+        sf = SegmentFrame.build(_edge_segments(tr, x, y, th, truth.s), g, 1.0, 1.5)
+        hyp = (np.array([0.0, 0.0, k_lane]), np.array([0.0, k_lane, k_lane]),
+               np.array([np.inf, ahead, np.inf]))
+        d, phi, ok = shape_votes(sf, *hyp, ref=(truth.d, truth.phi))
+        assert ok[1].all()
+        np.testing.assert_allclose(d[1], truth.d, atol=2e-5)  # the true change point: exact
+        np.testing.assert_allclose(phi[1], truth.phi, atol=2e-4)
+        for h in (0, 2):  # a pure straight or a pure curve does not explain every segment
+            assert np.max(np.abs(phi[h] - truth.phi)) > 0.05
+
+
+def test_road_shapes_move_change_points_closer() -> None:
+    rs = RoadShapes(np.array([0.0, 2.4]), np.array([0.0, 2.4]), np.array([2.4, 0.0]),
+                    step=0.02, n_cells=10, new_rate=0.0, jump=0.0, blur=0.0)
+    rs.prob[:] = 0.0
+    rs.prob[2 + 6] = 1.0  # straight -> curve at lc = 0.14 m
+    rs.predict(0.03)
+    assert rs.prob.sum() == pytest.approx(1.0)
+    assert float(rs.prob @ np.where(np.isfinite(rs.lc), rs.lc, 0.0)) == pytest.approx(0.11)
+    rs.predict(0.12)  # the robot is past the joint: on the curve
+    assert rs.prob[1] == pytest.approx(1.0)

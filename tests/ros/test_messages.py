@@ -61,7 +61,7 @@ def test_independent_md5_reproduces_the_published_std_msgs_sums() -> None:
 
 
 def test_shipped_msg_files_are_the_reference_definitions() -> None:
-    from tests.paths import shared_dir
+    from tests.support import shared_dir
 
     ref = shared_dir() / "reference" / "duckietown_msgs"
     for name in MESSAGE_NAMES:

@@ -1,0 +1,36 @@
+"""Test support: where ``shared/`` lives, polling with a deadline, a loopback TCP client."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_dir() -> Path:
+    """``$FEPILOT_SHARED``, else ``../shared`` beside the repository, else ``/work/shared``."""
+    for candidate in (os.environ.get("FEPILOT_SHARED"), REPO.parent / "shared", "/work/shared"):
+        if candidate and Path(candidate).is_dir():
+            return Path(candidate)
+    raise FileNotFoundError("shared/ (hand photos, duckietown_msgs) not found beside the repo")
+
+
+def wait_until(cond: Callable[[], bool], timeout: float = 5.0) -> bool:
+    """Poll ``cond`` until true or ``timeout`` s pass (a deadline for slow CI, not a claim)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+def connect(port: int, timeout: float = 5.0) -> socket.socket:
+    """A raw TCP client on 127.0.0.1 (what the authors' laptop program is), no Nagle delay."""
+    sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return sock
