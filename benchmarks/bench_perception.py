@@ -1,7 +1,9 @@
 """Time rendering + lane-pose estimation of a 640 x 480 frame on one core.
 
-Baseline for comparison: a naive renderer that projects every pixel with numpy (no
-precomputed rays, no cv2.remap). Prints medians (ms) and the ratio.
+Frames follow a drive around the lap (0.01 m apart: 0.2 m/s at 20 frames/s), without and with
+the camera's lighting / blur / noise effects. Baseline for comparison: a naive renderer that
+projects every pixel with numpy (no precomputed rays, no cv2.remap). Prints medians (ms) and
+the ratio. Run: ``.venv/bin/python benchmarks/bench_perception.py``.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from fepilot.sim.camera import Camera, Effects
 from fepilot.sim.track import Track
 
 
-def median_ms(fn, n: int = 200) -> float:  # type: ignore[no-untyped-def]
+def median_ms(fn, n: int = 400) -> float:  # type: ignore[no-untyped-def]
     fn()
     ts = []
     for _ in range(n):
@@ -48,7 +50,9 @@ def time_camera(tr: Track, poses: list, cam: Camera, effects: bool) -> tuple[flo
 def main() -> None:
     cv2.setNumThreads(1)
     tr = Track.loop()
-    poses = [tr.pose_at(s, 0.02, 0.1) for s in np.linspace(0, tr.length, 50, endpoint=False)]
+    # a drive around the lap at 0.2 m/s, 20 frames/s (the estimator's state follows the road)
+    poses = [tr.pose_at(s, 0.04 * np.sin(s * 3.7), 0.25 * np.sin(s * 5.7 + 1.0))
+             for s in np.arange(0.0, tr.length, 0.01)]
     for name, cam in (("clean", Camera(effects=Effects.none())), ("effects", Camera())):
         r, total = time_camera(tr, poses, cam, name == "effects")
         print(f"{name:8s} render {r:.2f} ms  render+estimate {total:.2f} ms")

@@ -28,8 +28,12 @@ def register(subparsers: Any) -> None:
                    help="simulated seconds (default: the scenario's, 60 s)")
     p.add_argument("--runs", type=int, default=1,
                    help="repeat with seeds seed..seed+N-1 and aggregate mean +- std")
-    p.add_argument("--perception", default="truth",
-                   help="lane sensor: truth (ground truth + noise); vision when available")
+    p.add_argument("--perception", choices=("truth", "vision"), default="truth",
+                   help="lane sensor: truth (ground truth + sensing noise) or vision (the "
+                   "simulated camera + the lane-pose estimator)")
+    p.add_argument("--on-unknown", choices=("stop", "slow"), default="stop",
+                   help="command while the vision estimate is unknown: stop, or slow down to "
+                   "30%% (default stop)")
     p.add_argument("--sensing-noise", nargs=2, type=float, metavar=("D_STD", "PHI_STD"),
                    default=None, help="sensing noise std on d [m] and phi [rad] "
                    "(default 0.01 0.05)")
@@ -72,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         kind=args.kind, out=args.out, seed=args.seed, preset=args.preset,
         overrides=_parse_overrides(args.overrides), schedule=args.schedule,
         duration=args.duration, runs=args.runs, perception=args.perception,
+        on_unknown=args.on_unknown,
         sensing_noise=None if args.sensing_noise is None else tuple(args.sensing_noise),
         wheel_noise=args.wheel_noise, trim=args.trim, delay=args.delay, ideal=args.ideal,
         clockwise=args.clockwise, figures=args.figures, progress=not args.quiet,

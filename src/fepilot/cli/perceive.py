@@ -29,9 +29,9 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from fepilot.perception.calibration import CameraCalibration
     from fepilot.perception.estimator import LanePoseEstimator
     from fepilot.perception.overlay import draw_overlay
+    from fepilot.rover.camera import CameraCalibration
 
     cal = (CameraCalibration.load(args.calibration, args.robot) if args.calibration
            else CameraCalibration.default())

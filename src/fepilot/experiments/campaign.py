@@ -12,7 +12,7 @@ from fepilot.experiments.metrics import aggregate, compare_paper
 from fepilot.experiments.output import write_run
 from fepilot.experiments.runner import DEFAULT_PRESET, KINDS, REALISTIC_SENSING, Testbed
 from fepilot.experiments.runner import run_experiment as _run
-from fepilot.experiments.sensors import make_sensor
+from fepilot.experiments.sensors import SafeReaction, make_sensor
 from fepilot.human.scripted import Schedule, load_scenario
 from fepilot.rover.controller import Controller
 from fepilot.sim.vehicle import SensingNoise, VehicleConfig
@@ -31,6 +31,7 @@ class CampaignSpec:
     duration: float | None = None
     runs: int = 1
     perception: str = "truth"
+    on_unknown: str = "stop"
     sensing_noise: tuple[float, float] | None = None
     wheel_noise: float | None = None
     trim: float = 0.0
@@ -106,7 +107,8 @@ def run_campaign(spec: CampaignSpec) -> CampaignReport:
     for i, seed in enumerate(bar):
         sensor = make_sensor(spec.perception, noise=testbed.sensing)
         result = _run(controller, schedule, kind=spec.kind, duration=duration,  # type: ignore[arg-type]
-                      seed=seed, testbed=testbed, sensor=sensor)
+                      seed=seed, testbed=testbed, sensor=sensor,
+                      safe=SafeReaction(spec.on_unknown))
         run_dir = out if spec.runs == 1 else out / f"run_{i:03d}"
         draw = figures == "all" or (figures == "first" and i == 0)
         metrics.append(write_run(result, run_dir, figures=draw))

@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.experiments.sensors import LaneSensor, TruthSensor
+from fepilot.experiments.sensors import LaneSensor, SafeReaction, TruthSensor
 from fepilot.human.scripted import Schedule
 from fepilot.rover.controller import Controller
 from fepilot.rover.preferences import Preference
@@ -88,7 +88,8 @@ class RunResult:
     ----------
     arrays : dict of str to array (K,)
         The RunLog columns (``time, step, d, phi, gesture_v, ...``) plus ``s`` (unwrapped
-        progress along the road centre line, m) and ``confidence``.
+        progress along the road centre line, m), ``confidence`` and ``known`` (False: no
+        estimate, the safe reaction shaped the command).
     path : array (K * n_sub + 1, 3)
         Poses (x, y, theta) at every integration sub-step.
     path_d : array (K * n_sub + 1,)
@@ -109,6 +110,7 @@ class RunResult:
     duration: float
     perception: str = "truth"
     invalid_measurements: int = 0
+    safe_reaction: SafeReaction = field(default_factory=SafeReaction)
 
     def __len__(self) -> int:
         return int(self.arrays["time"].shape[0])
@@ -124,6 +126,7 @@ def run_experiment(
     testbed: Testbed | None = None,
     sensor: LaneSensor | None = None,
     track: Track | None = None,
+    safe: SafeReaction | None = None,
 ) -> RunResult:
     """Run the closed loop for ``duration`` seconds.
 
@@ -143,6 +146,9 @@ def run_experiment(
         Default: ``TruthSensor(testbed.sensing)``.
     track : Track, optional
         Default: ``testbed.track(kind, ...)``.
+    safe : SafeReaction, optional
+        What the command becomes in a step without an estimate (the sensor's pose is
+        unknown): stopped (default) or slowed down. Logged as ``known`` (False) per step.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -156,11 +162,12 @@ def run_experiment(
     trk = track or tb.track(kind, duration, p.v_max)
     sen = sensor or TruthSensor(tb.sensing)
     sen.reset()
+    react = safe or SafeReaction()
     rng = np.random.default_rng(seed)
     sense_rng, act_rng, policy_rng = rng.spawn(3)
     vehicle = Vehicle(tb.vehicle, trk.pose_at(0.0, tb.start_d, tb.start_phi), act_rng)
     K = math.floor(duration / p.dt + 1e-9)
-    rows: list[tuple[float, ...]] = []  # time d phi gesture_v gesture_omega v omega barrier conf
+    rows: list[tuple[float, ...]] = []  # time d phi g_v g_omega v omega barrier conf known
     poses: list[tuple[float, float, float]] = []
     prefs: list[str] = []
     path = [vehicle.path[:1]]
@@ -172,22 +179,24 @@ def run_experiment(
         t = k * p.dt
         pose = vehicle.pose
         d, phi, conf = sen.measure(trk, pose, sense_rng, t=t, command=command)
-        if math.isfinite(d) and math.isfinite(phi):
+        known = math.isfinite(d) and math.isfinite(phi)
+        if known:
             x_est = np.array([d, phi])
         else:
             invalid += 1  # no estimate: hold the last valid one
         pref = schedule.at(t)
         v, omega = controller.act(x_est, pref, policy_rng)
+        v, omega = react.apply(v, omega, known)  # unknown pose: stop or slow down
         barrier = controller.barrier(x_est, pref, (v, omega))
         g = u_ref_of[pref]
         rows.append((t, float(x_est[0]), float(x_est[1]), float(g[0]), float(g[1]), v, omega,
-                     float(barrier), math.nan if conf is None else float(conf)))
+                     float(barrier), math.nan if conf is None else float(conf), float(known)))
         poses.append(pose)
         prefs.append(pref.value)
         command = (v, omega)
         vehicle.step(v, omega)
         path.append(vehicle.path[1:])
-    num = np.array(rows, dtype=np.float64).reshape(K, 9)
+    num = np.array(rows, dtype=np.float64).reshape(K, 10)
     pose_arr = np.array(poses, dtype=np.float64).reshape(K, 3)
     fine = np.concatenate(path)
     truth = trk.lane_pose(pose_arr[:, 0], pose_arr[:, 1], pose_arr[:, 2])
@@ -206,8 +215,8 @@ def run_experiment(
         "x": pose_arr[:, 0], "y": pose_arr[:, 1], "theta": pose_arr[:, 2],
         "d_true": np.asarray(truth.d, dtype=np.float64),
         "phi_true": np.asarray(truth.phi, dtype=np.float64),
-        "s": s, "confidence": num[:, 8],
+        "s": s, "confidence": num[:, 8], "known": num[:, 9].astype(bool),
     }
     return RunResult(arrays, fine, np.asarray(fine_truth.d, dtype=np.float64), trk, schedule,
                      controller, tb, kind, seed, K * p.dt, getattr(sen, "name", "custom"),
-                     invalid)
+                     invalid, react)

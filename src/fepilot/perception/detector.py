@@ -136,22 +136,35 @@ class LineDetector:
         if roi is not None and roi.shape != shape:
             raise ValueError(f"roi must have shape {shape}, got {roi.shape}")
         self.roi = np.ones(shape, bool) if roi is None else roi.astype(bool)
-        self._roi8 = self.roi.astype(np.uint8) * 255
-        self._roi_idx = np.flatnonzero(self.roi.ravel())[::3]  # sample for the median
+        rows = np.flatnonzero(self.roi.any(axis=1))
+        #: first processing row that sees the floor in range: rows above it are never processed
+        self.row0 = int(rows[0]) if len(rows) else 0
+        band = self.roi[self.row0 :]
+        self._roi8 = band.astype(np.uint8) * 255
+        self._roi_idx = np.flatnonzero(band.ravel())[::3]  # sample for the median
         self._kernel = np.ones((c.dilate, c.dilate), np.uint8)
         self.masks: dict[str, NDArray[np.uint8]] = {}
 
     def shrink(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        """Resize a BGR frame to the processing size (area averaging)."""
+        """Resize a BGR frame to the processing size (area averaging), keeping only the rows
+        from ``row0`` down (the band that sees the floor in range)."""
         c = self.config
         if frame.shape[1] == c.proc_width and frame.shape[0] == c.proc_height:
-            return frame
-        small = cv2.resize(frame, (c.proc_width, c.proc_height), interpolation=cv2.INTER_AREA)
+            return frame[self.row0 :]
+        top = round(self.row0 * frame.shape[0] / c.proc_height)  # the band's first frame row
+        small = cv2.resize(frame[top:], (c.proc_width, c.proc_height - self.row0),
+                           interpolation=cv2.INTER_AREA)
         return np.asarray(small, np.uint8)
 
     def detect(self, small: NDArray[np.uint8]) -> Segments:
-        """Segments of a processing-size BGR image."""
+        """Segments of the processing band from ``shrink`` (a full processing-size image is
+        cropped to the band); coordinates are in the full processing image."""
         c = self.config
+        if small.shape[0] == c.proc_height and self.row0 > 0:
+            small = small[self.row0 :]
+        if small.shape[:2] != self._roi8.shape:
+            raise ValueError(f"detect: expected a {self._roi8.shape[1]}x{self._roi8.shape[0]} "
+                             f"band, got {small.shape[1]}x{small.shape[0]}")
         hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
         v = hsv[..., 2].ravel()[self._roi_idx]
         v_floor = float(np.median(v)) if len(v) else 0.0
@@ -180,7 +193,8 @@ class LineDetector:
         points = np.concatenate([p[0] for p in parts])
         color = np.concatenate([p[1] for p in parts])
         paint = np.concatenate([self._paint_side(p[0], p[2]) for p in parts])
-        return Segments(points, color, paint)
+        shift = np.array([0.0, float(self.row0)])  # band -> full processing image
+        return Segments(points + shift, color, paint + shift)
 
     def _paint_side(self, pts: NDArray[np.float64], mask: NDArray[np.uint8]) -> NDArray[np.float64]:
         """For segments (N, 2, 2): a point beside each middle on the painted side (N, 2)."""

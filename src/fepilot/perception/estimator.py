@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.perception.calibration import CameraCalibration
 from fepilot.perception.detector import DetectorConfig, LineDetector, Segments
 from fepilot.perception.lane_filter import (
     GroundSegments,
@@ -16,6 +15,7 @@ from fepilot.perception.lane_filter import (
     LaneFilterConfig,
     LaneGeometry,
 )
+from fepilot.rover.camera import CameraCalibration
 
 FloatArray = NDArray[np.float64]
 

@@ -1,108 +1,33 @@
 """Histogram lane filter over (d, phi), as Duckietown's lane filter, extended to curves.
 
-Every ground segment votes for the lane pose that would put it on the edge of the line it
-belongs to (white: the right outer line; yellow: the centre line; which edge, from the side
-the paint is on). On a curve the lines are arcs, so each segment votes once per curvature
-hypothesis ``kappa`` (the lane centre line is taken as a circle of curvature kappa through the
-robot's foot point); the hypothesis with the strongest peak is the measurement. The belief is
-a normalized histogram over a (d, phi) grid: ``predict(dt, v, omega)`` moves it with the
-unicycle model and blurs it (process noise), ``update(votes)`` multiplies it by the vote
-histogram, ``estimate()`` returns the refined mode and a confidence.
+The belief is a normalized histogram over a (d, phi) grid: ``predict(dt, v, omega)`` moves it
+with the unicycle model and blurs it (process noise), ``update(segments)`` multiplies it by the
+vote histogram, ``estimate()`` returns the refined mode and a confidence. Because the camera
+sees the road 0.13-0.55 m ahead while (d, phi) refer to the piece under the robot, the road's
+shape ahead is a second hidden state (``fepilot.perception.road_shape``): each frame scores the
+shape hypotheses by how well their votes agree with the predicted belief, and the most probable
+one's votes update the belief (``fepilot.perception.votes``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import uniform_filter
 
-from fepilot.perception.detector import WHITE
+from fepilot.perception.road_shape import RoadShapes
+from fepilot.perception.votes import (
+    GroundSegments,
+    LaneGeometry,
+    SegmentFrame,
+    from_dict,
+    shape_votes,
+)
 
 FloatArray = NDArray[np.float64]
-
-
-def _from_dict(cls: Any, data: dict[str, Any]) -> Any:
-    known = {f.name for f in fields(cls)}
-    for key in data:
-        if key not in known:
-            raise ValueError(f"unknown {cls.__name__} key {key!r}")
-    return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()})
-
-
-@dataclass(frozen=True)
-class LaneGeometry:
-    """What the road looks like (defaults: the paper's track, Duckietown's paint).
-
-    Attributes
-    ----------
-    lane_width : float
-        Free width of a lane between the inner edges of its lines, m.
-    white_width, yellow_width : float
-        Widths of the white outer line and of the yellow centre line, m.
-    dash_on, dash_off : float
-        Yellow dash and gap lengths, m (documentation of the expected pattern; the vote does
-        not need them).
-    curvatures : tuple of float
-        Curvature hypotheses of the right-lane centre line, 1/m (left turns positive). The
-        default holds the paper's loop: straights (0), the outer lane of its 0.30 m corners
-        (1 / 0.417 m = 2.4) and the inner lane (1 / 0.183 m = 5.46), both turning directions.
-    transitions : tuple of float
-        Distances ahead (m, along the lane) at which a straight may turn into a curve or a
-        curve into a straight; each curvature gets an entry and an exit hypothesis per value.
-    """
-
-    lane_width: float = 0.21
-    white_width: float = 0.048
-    yellow_width: float = 0.024
-    dash_on: float = 0.1
-    dash_off: float = 0.1
-    curvatures: tuple[float, ...] = (-5.46, -2.4, 0.0, 2.4, 5.46)
-    transitions: tuple[float, ...] = ()
-
-    def __post_init__(self) -> None:
-        for name in ("lane_width", "white_width", "yellow_width", "dash_on", "dash_off"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"LaneGeometry.{name} must be positive, got {v!r}")
-        if not self.curvatures or not all(map(math.isfinite, self.curvatures)):
-            raise ValueError("LaneGeometry.curvatures must be a non-empty list of numbers")
-        if not all(math.isfinite(v) and v > 0 for v in self.transitions):
-            raise ValueError("LaneGeometry.transitions must be positive distances")
-
-    def hypotheses(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Road shapes ahead: curvature near (H,), curvature beyond (H,), switch distance (H,).
-
-        Pure shapes have an infinite switch distance; entries go straight -> curve, exits
-        curve -> straight.
-        """
-        rows: list[tuple[float, float, float]] = [(k, k, math.inf) for k in self.curvatures]
-        for k in (k for k in self.curvatures if k != 0.0):
-            rows += [(0.0, k, lc) for lc in self.transitions]
-            rows += [(k, 0.0, lc) for lc in self.transitions]
-        a = np.array(rows, dtype=np.float64)
-        return a[:, 0], a[:, 1], a[:, 2]
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> LaneGeometry:
-        """Build from a mapping; an unknown key is an error that names it."""
-        out: LaneGeometry = _from_dict(cls, data)
-        return out
-
-    def edge_offsets(self) -> FloatArray:
-        """Lateral position (m, left of the right-lane centre) of the edge a segment lies on.
-
-        Indexed ``[color, paint_left]``: white/yellow, paint on the segment's right/left.
-        """
-        W, ww, wy = self.lane_width, self.white_width, self.yellow_width
-        return np.array([
-            [-0.5 * W, -0.5 * W - ww],  # white: inner (left) edge, outer (right) edge
-            [0.5 * W + wy, 0.5 * W],  # yellow: left edge, right edge
-        ])
 
 
 @dataclass(frozen=True)
@@ -121,6 +46,8 @@ class LaneFilterConfig:
         Process noise per ``predict`` call (standard deviation), m and rad.
     range_max : float
         Segments farther than this from the robot do not vote, m.
+    range_scale : float
+        Vote weights fall off as exp(-r / range_scale) with distance r, m (inf: no fall-off).
     max_segment_heading : float
         Segments at more than this angle to the robot's heading do not vote (dash ends), rad.
     vote_floor : float
@@ -131,13 +58,23 @@ class LaneFilterConfig:
         Below this belief mass near the mode the estimate is "unknown".
     max_blind_steps : int
         Consecutive frames without enough votes after which the estimate is "unknown".
-    select_d, select_phi : float
-        Half sizes of the window (m, rad) in which votes are counted to choose the curvature
-        hypothesis with the most consistent votes.
-    kappa_switch : float
-        Probability per update that the curvature hypothesis changes (its hidden-state model).
-    kappa_temperature : float
-        How sharply a frame's relative vote consistency selects a hypothesis (smaller: sharper).
+    change_step, change_max : float
+        Spacing and reach of the change-point grid of the road-shape hypotheses, m
+        (change_max = 0: pure pieces only).
+    change_rate : float
+        Probability per metre driven that a change point appears ahead.
+    shape_jump : float
+        Probability per frame that the road shape jumps to any hypothesis.
+    shape_blur : float
+        Odometry noise of a change point's position: share moved to each neighbouring cell
+        per cell driven.
+    shape_gain : float
+        Weight of a frame's evidence on the shape (effective number of independent votes).
+    shape_floor : float
+        Relative belief below which a vote counts as an outlier in the shape evidence.
+    shape_prune, shape_coarse : float, int
+        Shape hypotheses scored per frame: those with prob >= prune x max, all pure pieces,
+        and every coarse-th change point leaving the current piece.
     """
 
     d_range: tuple[float, float] = (-0.25, 0.35)
@@ -147,56 +84,47 @@ class LaneFilterConfig:
     sigma_d: float = 0.01
     sigma_phi: float = 0.06
     range_max: float = 0.55
+    range_scale: float = 0.4
     max_segment_heading: float = 1.3
     vote_floor: float = 0.05
     min_votes: float = 4.0
     min_confidence: float = 0.2
     max_blind_steps: int = 3
-    select_d: float = 0.02
-    select_phi: float = 0.12
-    kappa_switch: float = 0.1
-    kappa_temperature: float = 0.1
+    change_step: float = 0.02
+    change_max: float = 0.56
+    change_rate: float = 1.0
+    shape_jump: float = 0.01
+    shape_blur: float = 0.05
+    shape_gain: float = 10.0
+    shape_floor: float = 0.02
+    shape_prune: float = 1e-3
+    shape_coarse: int = 3
 
     def __post_init__(self) -> None:
         for name in ("d_range", "phi_range"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                 raise ValueError(f"LaneFilterConfig.{name} must be (lo, hi) with lo < hi")
-        for name in ("delta_d", "delta_phi", "range_max", "max_segment_heading", "min_votes"):
+        for name in ("delta_d", "delta_phi", "range_max", "max_segment_heading", "min_votes",
+                     "change_step", "range_scale", "shape_floor"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
+            if not (not math.isnan(v) and v > 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be positive, got {v!r}")
-        for name in ("sigma_d", "sigma_phi", "vote_floor"):
+        for name in ("sigma_d", "sigma_phi", "vote_floor", "change_max", "change_rate",
+                     "shape_blur", "shape_gain", "shape_prune"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be >= 0, got {v!r}")
         if not 0 <= self.min_confidence <= 1 or self.max_blind_steps < 0:
             raise ValueError("LaneFilterConfig: min_confidence in [0, 1], max_blind_steps >= 0")
+        if not 0 <= self.shape_jump < 1 or self.shape_coarse < 1:
+            raise ValueError("LaneFilterConfig: shape_jump in [0, 1), shape_coarse >= 1")
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> LaneFilterConfig:
+    def from_dict(cls, data: dict[str, object]) -> LaneFilterConfig:
         """Build from a mapping; an unknown key is an error that names it."""
-        out: LaneFilterConfig = _from_dict(cls, data)
+        out: LaneFilterConfig = from_dict(cls, data)
         return out
-
-
-@dataclass(frozen=True)
-class GroundSegments:
-    """Segments on the floor, robot frame (x forward, y left), m.
-
-    Attributes
-    ----------
-    points : array (N, 2, 2)
-    color : array (N,) int, ``WHITE`` or ``YELLOW``
-    paint_left : array (N,) bool
-        Whether the paint lies on the left of the segment (oriented forward).
-    weight : array (N,)
-    """
-
-    points: FloatArray
-    color: NDArray[np.int64]
-    paint_left: NDArray[np.bool_]
-    weight: FloatArray
 
 
 @dataclass(frozen=True)
@@ -208,89 +136,6 @@ class FilterEstimate:
     confidence: float
     curvature: float
     known: bool
-
-
-def _piece_vote(m: FloatArray, n: FloatArray, heading: FloatArray, y_e: FloatArray,
-                p0x: FloatArray, p0y: FloatArray, h0: FloatArray, k: FloatArray
-                ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """(d, phi) putting a segment (middle m, left normal n, heading) on the edge at offset y_e
-    of a lane piece starting at (p0x, p0y) with heading h0 and curvature k (lane frame).
-
-    Shapes broadcast: hypotheses (H, 1) against segments (N,). Also returns a validity mask.
-    """
-    mx, my, nx, ny = m[:, 0], m[:, 1], n[:, 0], n[:, 1]
-    # straight piece: the edge is the line nu . X = nu . P0 + y_e with nu = (-sin h0, cos h0)
-    phi_s = h0 - heading
-    c, s = np.cos(phi_s), np.sin(phi_s)
-    rx, ry = c * mx - s * my, s * mx + c * my  # R(phi) m
-    nux, nuy = -np.sin(h0), np.cos(h0)
-    d_s = (nux * p0x + nuy * p0y + y_e - nux * rx - nuy * ry) / np.where(nuy > 1e-6, nuy, 1e-6)
-    # arc: the edge is a circle of signed radius 1/k - y_e about C = P0 + nu / k, whose centre
-    # is seen at C_r = m + rho n; rotating C_r onto C - (0, d) gives (d, phi)
-    ks = np.where(k == 0.0, 1.0, k)
-    Cx, Cy = p0x + nux / ks, p0y + nuy / ks
-    rho = 1.0 / ks - y_e
-    crx, cry = mx + rho * nx, my + rho * ny
-    sgn = np.sign(ks)
-    under = crx**2 + cry**2 - Cx**2
-    root = np.sqrt(np.maximum(under, 0.0))
-    d_a = Cy - sgn * root
-    phi_a = np.arctan2(Cy - d_a, Cx) - np.arctan2(cry, crx)
-    line = k == 0.0
-    d = np.where(line, d_s, d_a)
-    phi = np.mod(np.where(line, phi_s, phi_a) + np.pi, 2 * np.pi) - np.pi
-    ok = np.where(line, nuy > 1e-6, under >= 0.0)
-    return d, phi, ok
-
-
-def _arc_position(d: FloatArray, phi: FloatArray, m: FloatArray, k: FloatArray) -> FloatArray:
-    """Arc length along a lane piece from the foot point (curvature k) of the point m seen
-    from lane pose (d, phi)."""
-    c, s = np.cos(phi), np.sin(phi)
-    qx, qy = c * m[:, 0] - s * m[:, 1], d + s * m[:, 0] + c * m[:, 1]
-    ks = np.where(k == 0.0, 1.0, k)
-    ang = np.arctan2(qy - 1.0 / ks, qx) - np.arctan2(-1.0 / ks, 0.0)
-    ang = np.mod(ang + np.pi, 2 * np.pi) - np.pi
-    return np.where(k == 0.0, qx, ang / ks)
-
-
-def votes(segs: GroundSegments, geometry: LaneGeometry, cfg: LaneFilterConfig
-          ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Lane poses (d, phi) each segment votes for, per road-shape hypothesis.
-
-    Returns
-    -------
-    d, phi : arrays (H, N)
-        Vote of segment n under hypothesis h (``LaneGeometry.hypotheses``).
-    weight : array (H, N)
-        Vote weights (zero for segments that must not vote).
-    """
-    p, q = segs.points[:, 0], segs.points[:, 1]
-    t = q - p
-    t = t * np.where(t[:, :1] < 0, -1.0, 1.0)  # orient forward
-    L = np.maximum(np.linalg.norm(t, axis=1), 1e-12)
-    t = t / L[:, None]
-    n = np.column_stack([-t[:, 1], t[:, 0]])  # left normal
-    m = 0.5 * (p + q)
-    y_e = geometry.edge_offsets()[segs.color, segs.paint_left.astype(np.int64)]  # (N,)
-    heading = np.arctan2(t[:, 1], t[:, 0])
-    w = segs.weight * (np.abs(heading) <= cfg.max_segment_heading)
-    w = w * (np.hypot(m[:, 0], m[:, 1]) <= cfg.range_max)
-    k1, k2, lc = (a[:, None] for a in geometry.hypotheses())  # (H, 1)
-    zero = np.zeros_like(k1)
-    d1, phi1, ok1 = _piece_vote(m, n, heading, y_e, zero, zero, zero, k1)
-    # the second piece starts where the first ends, at arc length lc
-    lcf = np.where(np.isfinite(lc), lc, 0.0)
-    k1s = np.where(k1 == 0.0, 1.0, k1)
-    h0 = k1 * lcf
-    p0x = np.where(k1 == 0.0, lcf, np.sin(h0) / k1s)
-    p0y = np.where(k1 == 0.0, 0.0, (1.0 - np.cos(h0)) / k1s)
-    d2, phi2, ok2 = _piece_vote(m, n, heading, y_e, p0x, p0y, h0, k2)
-    first = _arc_position(d1, phi1, m, k1) <= lc
-    d = np.where(first, d1, d2)
-    phi = np.where(first, phi1, phi2)
-    ok = np.where(first, ok1, ok2)
-    return d, phi, np.where(ok, w[None, :], 0.0)
 
 
 class HistogramLaneFilter:
@@ -312,39 +157,55 @@ class HistogramLaneFilter:
         self.d_centres = c.d_range[0] + (np.arange(self.n_d) + 0.5) * c.delta_d  # (n_d,)
         self.phi_centres = c.phi_range[0] + (np.arange(self.n_phi) + 0.5) * c.delta_phi
         self._D, self._P = np.meshgrid(self.d_centres, self.phi_centres, indexing="ij")
-        self._k_near = self.geometry.hypotheses()[0]
-        self._win_d = 2 * round(c.select_d / c.delta_d) + 1  # hypothesis selection window
-        self._win_phi = 2 * round(c.select_phi / c.delta_phi) + 1
+        near, far = self.geometry.transition_types()
+        self.shapes = RoadShapes(np.array(self.geometry.curvatures, dtype=np.float64), near,
+                                 far, c.change_step, round(c.change_max / c.change_step),
+                                 c.change_rate, c.shape_jump, c.shape_blur)
         self.reset()
 
     def reset(self) -> None:
         """Uniform belief; nothing known."""
         self.belief = np.full((self.n_d, self.n_phi), 1.0 / (self.n_d * self.n_phi))
+        self.shapes.reset()
         self.curvature = 0.0
-        self.shape = 0
-        K = len(self._k_near)
-        self.kappa_prob = np.full(K, 1.0 / K)
+        self.shape = int(np.argmin(np.abs(self.shapes.k1[: self.shapes.K])))
         self.blind = self.config.max_blind_steps + 1
+        self.informed = False  # whether the belief has been updated since the reset
         self.last_votes = 0.0
+
+    @property
+    def change_ahead(self) -> float:
+        """Distance to the change point of the current shape hypothesis, m (inf: none)."""
+        return float(self.shapes.lc[self.shape])
 
     # ------------------------------------------------------------------ predict
     def predict(self, dt: float, v: float, omega: float) -> None:
         """Move the belief by the unicycle model over ``dt`` and add process noise.
 
-        d' = d + v sin(phi) dt, phi' = phi + (omega - v kappa) dt (kappa: the last curvature).
+        d' = d + v sin(phi) dt, phi' = phi + (omega - v kappa) dt (kappa: the current piece);
+        change points ahead come v cos(phi) dt closer.
         """
         if not all(math.isfinite(a) for a in (dt, v, omega)) or dt < 0:
             raise ValueError("predict: dt, v and omega must be finite, dt >= 0")
         c = self.config
-        d_new = self._D + v * np.sin(self._P) * dt  # unicycle lateral motion
-        phi_new = self._P + (omega - v * self.curvature) * dt  # heading relative to the lane
-        self.belief = self._splat(d_new.reshape(1, -1), phi_new.reshape(1, -1),
-                                  self.belief.reshape(1, -1))[0]
+        phi_mode = self.estimate().phi
+        # pull form of the unicycle move: the mass now at (d, phi) came from (d - v sin(phi0)
+        # dt, phi0) with phi0 = phi - (omega - v kappa) dt (bilinear, no mass enters from
+        # outside the grid)
+        dphi = (omega - v * self.curvature) * dt  # heading change relative to the lane
+        phi0 = self.phi_centres - dphi
+        col = np.broadcast_to((np.arange(self.n_phi) - dphi / c.delta_phi)[None, :],
+                              self.belief.shape)
+        row = np.arange(self.n_d)[:, None] - (v * np.sin(phi0) * dt / c.delta_d)[None, :]
+        moved = cv2.remap(self.belief, col.astype(np.float32), row.astype(np.float32),
+                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0,))
+        self.belief = np.asarray(moved, dtype=np.float64)
         sd, sp = c.sigma_d / c.delta_d, c.sigma_phi / c.delta_phi
         if sd > 0 or sp > 0:
             self.belief = cv2.GaussianBlur(self.belief, (0, 0), sigmaX=max(sp, 1e-3),
                                            sigmaY=max(sd, 1e-3), borderType=cv2.BORDER_CONSTANT)
         self._normalize()
+        self.shapes.predict(v * math.cos(phi_mode) * dt)  # progress along the lane
 
     def _splat(self, d: FloatArray, phi: FloatArray, w: FloatArray) -> FloatArray:
         """Bilinear accumulation of weights at (d, phi) (K, N) into grids (K, n_d, n_phi)."""
@@ -366,36 +227,64 @@ class HistogramLaneFilter:
                                    minlength=out.size)
         return out.reshape(K, self.n_d, self.n_phi)
 
+    def _lookup(self, grid: FloatArray, d: FloatArray, phi: FloatArray) -> FloatArray:
+        """Bilinear interpolation of a (n_d, n_phi) grid at (d, phi) (any shape); 0 outside."""
+        c = self.config
+        fd = ((d - c.d_range[0]) / c.delta_d - 0.5).astype(np.float32)
+        fp = ((phi - c.phi_range[0]) / c.delta_phi - 0.5).astype(np.float32)
+        out = cv2.remap(grid.astype(np.float32), fp, fd, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0,))
+        return np.asarray(out, dtype=np.float64).reshape(d.shape)
+
     # ------------------------------------------------------------------ update
     def update(self, segs: GroundSegments) -> float:
-        """Multiply the belief by the vote histogram of the best curvature hypothesis.
+        """Choose the road shape, then multiply the belief by its vote histogram.
 
-        Returns the weighted number of in-grid votes of that hypothesis (0: no update).
+        Returns the weighted number of in-grid votes used (0: no update).
         """
         c = self.config
         if len(segs.color) == 0:
             return self._blind()
-        d, phi, w = votes(segs, self.geometry, c)
-        K = d.shape[0]
-        hist = self._splat(d, phi, w)  # (K, n_d, n_phi) vote histograms
-        win = (1, self._win_d, self._win_phi)
-        peak = uniform_filter(hist, size=win, mode="constant").reshape(K, -1).max(axis=1)
-        # curvature as a slowly switching hidden state: forward step of a discrete HMM whose
-        # likelihood is each hypothesis' consistency (peak vote mass), sharpened by 1/temperature
-        p = (1.0 - c.kappa_switch) * self.kappa_prob + c.kappa_switch / K
-        rel = peak / max(float(peak.max()), 1e-12)
-        p = p * np.exp((rel - 1.0) / c.kappa_temperature)
-        self.kappa_prob = p / p.sum()
-        k = int(np.argmax(self.kappa_prob))
-        total = float(hist[k].sum())
+        sf = SegmentFrame.build(segs, self.geometry, c.range_max, c.max_segment_heading,
+                                c.range_scale)
+        total_w = float(sf.weight.sum())
+        if total_w < c.min_votes:
+            return self._blind()
+        sh = self.shapes
+        idx = sh.candidates(c.shape_prune, c.shape_coarse)
+        mode = self.estimate()
+        d, phi, ok = shape_votes(sf, sh.k1[idx], sh.k2[idx], sh.lc[idx], (mode.d, mode.phi))
+        w = np.where(ok, sf.weight[None, :], 0.0)  # (E, N)
+        if self.informed:
+            # evidence of each shape: how well its votes agree with the predicted belief
+            # (smoothed by the vote kernel); outliers are floored (robust mean log-likelihood)
+            b = cv2.GaussianBlur(self.belief, (0, 0), 0.7)
+            b = b / max(float(b.max()), 1e-300)
+            like = np.log(c.shape_floor + np.where(ok, self._lookup(b, d, phi), 0.0))
+            ll = c.shape_gain * (like @ sf.weight) / total_w
+            k = sh.update(idx, ll)
+            pos = int(np.flatnonzero(idx == k)[0])
+            hist = self._splat(d[pos : pos + 1], phi[pos : pos + 1], w[pos : pos + 1])[0]
+        else:
+            # nothing known yet: the pure piece whose votes are the most consistent
+            pure = np.flatnonzero(~np.isfinite(sh.lc[idx]))
+            hists = self._splat(d[pure], phi[pure], w[pure])
+            peak = cv2.GaussianBlur(hists.transpose(1, 2, 0), (0, 0), 1.5)
+            peak = peak.reshape(-1, len(pure)).max(axis=0)
+            j = int(np.argmax(peak))
+            k = int(idx[pure[j]])
+            sh.concentrate(k)
+            hist = hists[j]
+        total = float(hist.sum())
         if total < c.min_votes:
             return self._blind()
-        like = cv2.GaussianBlur(hist[k], (0, 0), 0.7) + c.vote_floor * total / hist[k].size
-        self.belief = self.belief * like  # Bayes: posterior ∝ prior x likelihood
-        self.curvature = float(self._k_near[k])
+        like2 = cv2.GaussianBlur(hist, (0, 0), 0.7) + c.vote_floor * total / hist.size
+        self.belief = self.belief * like2  # Bayes: posterior ∝ prior x likelihood
+        self.curvature = float(sh.k1[k])
         self.shape = k
         self._normalize()
         self.blind = 0
+        self.informed = True
         self.last_votes = total
         return total
 
@@ -408,6 +297,7 @@ class HistogramLaneFilter:
         s = float(self.belief.sum())
         if not math.isfinite(s) or s <= 1e-300:
             self.belief = np.full_like(self.belief, 1.0 / self.belief.size)
+            self.informed = False
         else:
             self.belief /= s
 
@@ -431,8 +321,18 @@ class HistogramLaneFilter:
         return FilterEstimate(d, phi, conf, self.curvature, bool(known))
 
 
+def votes(segs: GroundSegments, geometry: LaneGeometry, cfg: LaneFilterConfig
+          ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Votes (d, phi) and weights, (K, N), of the segments under each pure piece of
+    ``geometry.curvatures`` (in that order)."""
+    sf = SegmentFrame.build(segs, geometry, cfg.range_max, cfg.max_segment_heading,
+                            cfg.range_scale)
+    k = np.array(geometry.curvatures, dtype=np.float64)
+    d, phi, ok = shape_votes(sf, k, k, np.full(len(k), math.inf))
+    return d, phi, np.where(ok, sf.weight[None, :], 0.0)
+
+
 __all__ = [
-    "WHITE",
     "FilterEstimate",
     "GroundSegments",
     "HistogramLaneFilter",

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.perception.calibration import CameraCalibration
+from fepilot.rover.camera import CameraCalibration
 
 Range = tuple[float, float]
 BGR = tuple[int, int, int]
@@ -149,6 +149,13 @@ class _Texture:
     image: NDArray[np.uint8]
     x0: float
     y1: float
+    #: the same texture transposed (rows <-> columns), for views along the x axis: remap
+    #: reads an image row of texels along a texture row then, which is what caches like
+    image_t: NDArray[np.uint8] | None = None
+
+    def __post_init__(self) -> None:
+        if self.image_t is None:
+            self.image_t = np.ascontiguousarray(self.image.transpose(1, 0, 2))
 
 
 class Camera:
@@ -198,6 +205,7 @@ class Camera:
             np.int16
         )  # unit-variance noise x 16, cropped at random offsets per frame
         self._texture: tuple[Any, _Texture] | None = None
+        self._levels = np.arange(256, dtype=np.float64)[:, None]  # grey levels, (256, 1)
 
     # ------------------------------------------------------------------ texture
     def texture(self, track: TrackLike) -> _Texture:
@@ -237,7 +245,12 @@ class Camera:
         out[: self._r0] = self._wall[: self._r0]
         fl = self.appearance.floor
         block = out[self._r0 :]
-        cv2.remap(tex.image, mx, my, cv2.INTER_LINEAR, dst=block,
+        # an image row is a lateral line on the floor: when the robot looks along x, that line
+        # runs down a texture column, so the transposed texture is read instead (same result)
+        along_x = abs(c) > abs(s) and tex.image_t is not None
+        src, m1, m2 = (tex.image_t, my, mx) if along_x else (tex.image, mx, my)
+        assert src is not None
+        cv2.remap(src, m1, m2, cv2.INTER_LINEAR, dst=block,
                   borderMode=cv2.BORDER_CONSTANT, borderValue=(fl[0], fl[1], fl[2]))
         block.reshape(-1, 3)[self._sky] = self._wall_block
         return self._effects(out, rng)
@@ -252,10 +265,12 @@ class Camera:
         cast = rng.uniform(-e.cast, e.cast, 3) if rng is not None else np.zeros(3)
         g = gain * (1.0 + cast)
         if np.any(np.abs(g - 1.0) > 1e-6) or abs(bias) > 1e-6:
-            M = np.column_stack([np.diag(g), np.full(3, bias)])  # per-channel gain and offset
-            img = cv2.transform(img, M)
+            # per-channel gain and offset, out = g_c in + bias, as one lookup table (256, 1, 3)
+            lut = np.clip(np.rint(self._levels * g[None, :] + bias), 0, 255).astype(np.uint8)
+            img = cv2.LUT(img, lut.reshape(256, 1, 3))
         if blur >= 0.1:
-            img = cv2.GaussianBlur(img, (0, 0), blur)
+            k = 2 * math.ceil(2.5 * blur) + 1  # kernel truncated at 2.5 sigma
+            img = cv2.GaussianBlur(img, (k, k), blur)
         if rng is not None and e.noise_sigma[1] > 0:
             sigma = float(rng.uniform(*e.noise_sigma))
             if sigma > 0.05:
