@@ -14,7 +14,9 @@ def register(subparsers: Any) -> None:
         description="Run the paper's straight-lane or full-lap experiment on the simulated "
         "Duckietown testbed; writes log.csv, metrics.json, config.toml and PNG figures.",
     )
-    p.add_argument("kind", choices=("straight", "lap"), help="which experiment")
+    p.add_argument("kind", choices=("straight", "lap", "samplers"),
+                   help="which experiment: the straight lane, the full lap, or the lap driven "
+                   "by each sampler (argmax, grid random, Langevin mode / sample) side by side")
     p.add_argument("--out", default=None, help="output directory (default: runs/<kind>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
     p.add_argument("--preset", default=None,
@@ -47,39 +49,43 @@ def register(subparsers: Any) -> None:
                    help="drive the loop clockwise (right lane on the inside)")
     p.add_argument("--figures", choices=("all", "first", "none"), default=None,
                    help="which runs get PNG figures (default: all for one run, first for many)")
+    p.add_argument("--sampler", choices=("argmax", "random", "langevin"), default=None,
+                   help="how the action is drawn from pi*: argmax on the grid (the paper), a "
+                   "random draw on the grid, or Langevin (MALA) on the continuous box")
+    p.add_argument("--mcap", action="store_true",
+                   help="also write run.mcap (Foxglove): pose, preference, policy, command, "
+                   "camera")
     p.add_argument("--compare-paper", action="store_true",
                    help="print our (d, phi) statistics next to the paper's")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
-def _parse_overrides(items: list[str]) -> dict[str, Any]:
-    import tomllib
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key.strip()] = text.strip()  # a bare string
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the experiment(s) and print where the outputs are."""
+    from fepilot.cli.policy import parse_overrides
     from fepilot.experiments.campaign import CampaignSpec, run_campaign
 
+    if args.kind == "samplers":
+        from fepilot.experiments.sampler_compare import write_comparison
+
+        seeds = range(args.seed, args.seed + args.runs)
+        print(write_comparison(args.out or "runs/samplers", seeds, args.duration,
+                               progress=not args.quiet))
+        return 0
+
+    overrides = parse_overrides(args.overrides)
+    if args.sampler is not None:
+        overrides["sampler"] = args.sampler
     spec = CampaignSpec(
         kind=args.kind, out=args.out, seed=args.seed, preset=args.preset,
-        overrides=_parse_overrides(args.overrides), schedule=args.schedule,
+        overrides=overrides, schedule=args.schedule,
         duration=args.duration, runs=args.runs, perception=args.perception,
         on_unknown=args.on_unknown,
         sensing_noise=None if args.sensing_noise is None else tuple(args.sensing_noise),
         wheel_noise=args.wheel_noise, trim=args.trim, delay=args.delay, ideal=args.ideal,
         clockwise=args.clockwise, figures=args.figures, progress=not args.quiet,
+        mcap=args.mcap,
     )
     report = run_campaign(spec)
     print(report.text)

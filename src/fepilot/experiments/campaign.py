@@ -40,6 +40,7 @@ class CampaignSpec:
     clockwise: bool = False
     figures: str | None = None
     progress: bool = True
+    mcap: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -111,7 +112,7 @@ def run_campaign(spec: CampaignSpec) -> CampaignReport:
                       safe=SafeReaction(spec.on_unknown))
         run_dir = out if spec.runs == 1 else out / f"run_{i:03d}"
         draw = figures == "all" or (figures == "first" and i == 0)
-        metrics.append(write_run(result, run_dir, figures=draw))
+        metrics.append(write_run(result, run_dir, figures=draw, mcap=spec.mcap))
     summary = aggregate(metrics)
     summary.update(experiment=spec.kind, preset=preset, schedule=schedule.name,
                    duration_s=metrics[0]["duration_s"], perception=spec.perception,
@@ -132,7 +133,8 @@ def _describe(spec: CampaignSpec, out: Path, metrics: list[dict[str, Any]],
     lines = [
         f"{spec.kind}: {len(metrics)} run(s) of {summary['duration_s']:.0f} s, preset "
         f"{summary['preset']}, schedule {summary['schedule']}, perception {spec.perception}, "
-        f"cost reading '{summary['cost_reading']}'",
+        f"cost reading '{summary['cost_reading']}', sampler "
+        f"{metrics[0].get('sampler', 'argmax')}",
         f"  d   = {fmt('d_mean', ' m')} (std {fmt('d_std', ' m', '')})",
         f"  phi = {fmt('phi_mean', ' rad')} (std {fmt('phi_std', ' rad', '')})",
         f"  in lane {fmt('in_lane_fraction', '', '')}, lane departures "
@@ -141,8 +143,10 @@ def _describe(spec: CampaignSpec, out: Path, metrics: list[dict[str, Any]],
         f"  chosen action = u_ref: {agree}",
     ]
     where = out if len(metrics) == 1 else out / "run_000"
-    lines.append(f"outputs in {out}/: " + ("log.csv, metrics.json, config.toml, schedule.toml"
-                 if len(metrics) == 1 else "run_NNN/ (one per seed) and summary.json"))
+    files = "log.csv, metrics.json, config.toml, schedule.toml" + (
+        ", run.mcap" if spec.mcap else "")
+    lines.append(f"outputs in {out}/: " + (files if len(metrics) == 1
+                 else f"run_NNN/ (one per seed: {files}) and summary.json"))
     if figures != "none":
         names = ["timeseries.png", "trajectory.png"]
         if summary.get("snapshots"):

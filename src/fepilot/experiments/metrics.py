@@ -62,6 +62,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "steps": len(result),
         "perception": result.perception,
         "cost_reading": p.expectation,
+        "sampler": p.sampler,
         "d_mean": float(np.mean(a["d"])),
         "d_std": float(np.std(a["d"])),
         "phi_mean": float(np.mean(a["phi"])),

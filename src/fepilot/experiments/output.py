@@ -6,6 +6,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
+
 from fepilot.experiments.metrics import compute_metrics
 from fepilot.experiments.runner import RunResult
 from fepilot.recording.csvlog import COLUMNS, RunLog
@@ -17,6 +20,46 @@ def write_log(result: RunResult, path: str | Path) -> Path:
     with RunLog(path) as log:
         for k in range(len(result)):
             log.write({c: a[c][k] for c in COLUMNS})
+    return Path(path)
+
+
+def write_mcap(result: RunResult, path: str | Path, images: bool = True) -> Path:
+    """The run as an MCAP file for Foxglove: per control step the lane pose the controller saw
+    and the ground truth, the preference, pi*(u|x) over the grid, the command and (``images``)
+    the onboard camera frame at that pose.
+
+    The policy is recomputed from the logged (d, phi) and preference: the controller is
+    stateless, so it is the policy the run used.
+    """
+    from fepilot.recording.mcap import McapLog
+
+    a, ctrl = result.arrays, result.controller
+    camera = None
+    if images:
+        from fepilot.sim.camera import Camera, Effects
+
+        camera = Camera(effects=Effects.none())
+    meta = {"run": result.kind, "seed": str(result.seed), "perception": result.perception,
+            "preset_sampler": ctrl.params.sampler}
+    with McapLog(path, metadata=meta) as log:
+        log.attach(0.0, "config.toml", config_toml(result))
+        for k in range(len(result)):
+            t = float(a["time"][k])
+            x = np.array([a["d"][k], a["phi"][k]], dtype=np.float64)
+            pref = str(a["preference"][k])
+            pol = ctrl.policy(x, pref) if np.all(np.isfinite(x)) else None
+            jpeg = None
+            if camera is not None:
+                frame = camera.render(result.track, a["x"][k], a["y"][k], a["theta"][k])
+                ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 80])
+                jpeg = buf.tobytes() if ok else None
+            log.control_step(
+                t, d=float(x[0]), phi=float(x[1]), preference=pref,
+                actions=ctrl.actions if pol is None else pol.actions,
+                probs=np.full(ctrl.M, np.nan) if pol is None else pol.probs,
+                v=float(a["chosen_v"][k]), omega=float(a["chosen_omega"][k]),
+                barrier=bool(a["barrier"][k]), truth=(float(a["d_true"][k]),
+                                                     float(a["phi_true"][k])), jpeg=jpeg)
     return Path(path)
 
 
@@ -52,8 +95,11 @@ def config_toml(result: RunResult, schedule_file: str = "schedule.toml") -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_run(result: RunResult, out: str | Path, figures: bool = True) -> dict[str, Any]:
-    """Write every output of a run into ``out``; return its metrics."""
+def write_run(
+    result: RunResult, out: str | Path, figures: bool = True, mcap: bool = False
+) -> dict[str, Any]:
+    """Write every output of a run into ``out`` (and ``run.mcap`` with ``mcap``); return its
+    metrics."""
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
     write_log(result, d / "log.csv")
@@ -68,4 +114,6 @@ def write_run(result: RunResult, out: str | Path, figures: bool = True) -> dict[
         figs.plot_trajectory(result, d / "trajectory.png")
         if result.schedule.snapshots:
             figs.plot_snapshots(result, result.schedule.snapshots, d / "snapshots.png")
+    if mcap:
+        write_mcap(result, d / "run.mcap")
     return metrics

@@ -12,16 +12,14 @@ Lane keeping (in-lane fraction, std and max of the true d, departures) and prefe
 (the runner's metric: chosen action within half a grid step of u_ref; and the mean chosen
 (v, omega) per preference) are put side by side, with one figure.
 
-    .venv/bin/python -m fepilot.experiments.sampler_compare --out runs/sampler_compare
+    .venv/bin/fepilot experiment samplers --out runs/samplers --runs 3
 
-When ``RoverParams`` offers ``sampler = "langevin"`` the Langevin runs use it; until then they
-use :class:`LangevinController`, a Controller whose ``act`` samples the continuous policy
-(both keep one state per chain: the ``steps`` of the config are also its ``thin``).
+The Langevin runs use the Controller's ``sampler = "langevin"`` (one kept state per chain: the
+``steps`` of the config are also its ``thin``).
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 from collections.abc import Sequence
@@ -30,17 +28,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from fepilot.core.langevin import LangevinConfig
 from fepilot.experiments.metrics import aggregate, compute_metrics
 from fepilot.experiments.runner import RunResult, Testbed, run_experiment
 from fepilot.human.scripted import Schedule, load_scenario
-from fepilot.rover.continuous import langevin_run, pick_action
 from fepilot.rover.controller import Controller
-from fepilot.rover.params import SAMPLERS as PARAM_SAMPLERS
-from fepilot.rover.params import RoverParams, load_preset
-from fepilot.rover.preferences import Preference
 
 SAMPLERS: tuple[str, ...] = ("argmax", "grid-random", "langevin-mode", "langevin-sample")
 #: The scalar lane-keeping metrics of the comparison table.
@@ -69,41 +62,6 @@ def direction_agreement(result: RunResult) -> dict[str, float]:
     return out
 
 
-class LangevinController(Controller):
-    """A Controller whose ``act`` samples the continuous pi*(u|x) with MALA chains.
-
-    Parameters
-    ----------
-    params : RoverParams
-    config : LangevinConfig
-        Sampler settings (chains, steps, step size).
-    pick : {"mode", "sample"}
-        How the command is chosen from the samples (see ``continuous.pick_action``).
-    seed : int, optional
-        Seed of the generator used when ``act`` gets no ``rng``.
-    """
-
-    def __init__(self, params: RoverParams, config: LangevinConfig, pick: str = "mode",
-                 seed: int | None = None) -> None:
-        super().__init__(params, seed=seed)
-        self.langevin = config
-        self.pick = pick
-        self._langevin_rng = np.random.default_rng(seed)
-
-    def act(self, x: ArrayLike, preference: Preference | str,
-            rng: np.random.Generator | None = None) -> tuple[float, float]:
-        """(v, omega) from the continuous policy; Stop gives exactly (0.0, 0.0)."""
-        pref = Preference.parse(preference)
-        xs = np.asarray(x, dtype=np.float64)
-        if xs.shape != (2,) or not np.all(np.isfinite(xs)):
-            raise ValueError(f"state must be a finite [d, phi], got {xs.tolist()}")
-        if pref is Preference.STOP:
-            return (0.0, 0.0)
-        res = langevin_run(self, xs, pref, rng if rng is not None else self._langevin_rng,
-                           self.langevin)
-        return pick_action(res, self.pick)
-
-
 def make_controller(sampler: str, preset: str = "full_lap",
                     config: LangevinConfig | None = None) -> Controller:
     """The controller of one column of the comparison."""
@@ -114,13 +72,10 @@ def make_controller(sampler: str, preset: str = "full_lap",
     if sampler == "grid-random":
         return Controller.from_preset(preset, sampler="random")
     cfg = config or LangevinConfig(chains=1000, steps=5, thin=5)
-    pick = sampler.split("-")[1]
-    if "langevin" in PARAM_SAMPLERS:  # the Controller offers sampler = "langevin" itself
-        return Controller.from_preset(
-            preset, sampler="langevin", langevin_pick=pick, langevin_method=cfg.method,
-            langevin_step=cfg.step, langevin_steps=cfg.steps, langevin_burn_in=cfg.burn_in,
-            langevin_chains=cfg.chains)
-    return LangevinController(load_preset(preset), cfg, pick=pick)
+    return Controller.from_preset(
+        preset, sampler="langevin", langevin_pick=sampler.split("-")[1],
+        langevin_method=cfg.method, langevin_step=cfg.step, langevin_steps=cfg.steps,
+        langevin_burn_in=cfg.burn_in, langevin_chains=cfg.chains)
 
 
 @dataclass
@@ -251,22 +206,29 @@ def compare_samplers(
     schedule: Schedule | None = None,
     testbed: Testbed | None = None,
     config: LangevinConfig | None = None,
+    progress: bool = False,
 ) -> SamplerComparison:
     """Run the lap once per sampler and seed (same testbed, schedule and seeds for all)."""
+    from tqdm import tqdm
+
     sched = schedule or load_scenario("lap")
     dur = duration or sched.duration or 60.0
     metrics: dict[str, list[dict[str, Any]]] = {}
     first: dict[str, RunResult] = {}
+    bar = tqdm(total=len(samplers) * len(seeds), desc="sampler runs", unit="run",
+               disable=not progress)
     for name in samplers:
         ctrl = make_controller(name, config=config)
         metrics[name] = []
         for seed in seeds:
+            bar.update()
             res = run_experiment(ctrl, sched, kind="lap", duration=dur, seed=seed,
                                  testbed=testbed)
             m = compute_metrics(res)
             m["direction_agreement"] = direction_agreement(res)
             metrics[name].append(m)
             first.setdefault(name, res)
+    bar.close()
     summary = {n: aggregate(ms) for n, ms in metrics.items()}
     for n, ms in metrics.items():
         prefs = sorted({p for m in ms for p in m["direction_agreement"]})
@@ -278,28 +240,21 @@ def compare_samplers(
     return SamplerComparison(metrics, summary, first)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m fepilot.experiments.sampler_compare``: run, print, write CSV/JSON/figure."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="runs/sampler_compare", help="output folder")
-    ap.add_argument("--seeds", type=int, default=3, help="runs per sampler (seeds 0..N-1)")
-    ap.add_argument("--duration", type=float, default=None, help="s; default: the scenario's")
-    ap.add_argument("--chains", type=int, default=1000, help="Langevin chains per step")
-    ap.add_argument("--steps", type=int, default=5, help="MALA steps per control step")
-    ap.add_argument("--step", type=float, default=0.05, help="MALA step size (box units)")
-    args = ap.parse_args(argv)
-    cfg = LangevinConfig(chains=args.chains, steps=args.steps, thin=args.steps, step=args.step)
-    cmp_ = compare_samplers(range(args.seeds), duration=args.duration, config=cfg)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cmp_.to_csv(out / "sampler_compare.csv")
-    (out / "summary.json").write_text(json.dumps(cmp_.summary, indent=2) + "\n",
-                                      encoding="utf-8")
-    fig = cmp_.plot(out / "sampler_compare.png")
-    print(cmp_.table(), flush=True)
-    print(f"outputs: {out / 'sampler_compare.csv'}, {out / 'summary.json'}, {fig}", flush=True)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+def write_comparison(
+    out: str | Path,
+    seeds: Sequence[int] = (0, 1, 2),
+    duration: float | None = None,
+    config: LangevinConfig | None = None,
+    progress: bool = True,
+) -> str:
+    """Run the comparison and write ``sampler_compare.csv``, ``summary.json`` and
+    ``sampler_compare.png`` into ``out``; returns the printed report."""
+    cmp_ = compare_samplers(seeds, duration=duration, config=config, progress=progress)
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    cmp_.to_csv(folder / "sampler_compare.csv")
+    (folder / "summary.json").write_text(json.dumps(cmp_.summary, indent=2) + "\n",
+                                         encoding="utf-8")
+    fig = cmp_.plot(folder / "sampler_compare.png")
+    return (f"{cmp_.table()}\noutputs: {folder / 'sampler_compare.csv'}, "
+            f"{folder / 'summary.json'}, {fig}")
