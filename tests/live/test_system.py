@@ -140,3 +140,18 @@ def test_langevin_sampler_drives_the_live_loop(make_system):
     # Continuous actions (off the grid) near u_ref = (0.2, 0) on the first straight.
     assert np.all(np.isfinite(v)) and np.all(np.abs(v - 0.2) < 0.05)
     assert not np.all(np.isin(v, ctrl.actions[:, 0]))
+
+
+def test_vision_perception_in_the_live_loop(make_system):
+    system = make_system(perception="vision")
+    system.submit("F", "test")
+    snaps = [system.step_once() for _ in range(25)]
+    system.stop()
+    log = read_log(system.log_path)
+    seen = np.array([[s["d"], s["phi"]] for s in snaps])
+    true = np.array([[s["d_true"], s["phi_true"]] for s in snaps])
+    # The estimate comes from the camera image, not the ground truth: close, not equal.
+    assert np.all(log["known"][:-1] == 1)
+    assert np.median(np.abs(seen[5:, 0] - true[5:, 0])) < 0.02
+    assert not np.allclose(seen, true)
+    assert np.all(np.abs(true[:, 0]) < 0.105)  # and the robot keeps its lane

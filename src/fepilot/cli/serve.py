@@ -53,6 +53,11 @@ def register(subparsers: Any) -> None:
                    help="without a driver: stop (default) or let the agent follow the lane")
     p.add_argument("--fps", type=float, default=20.0, help="camera stream rate (default 20)")
     p.add_argument("--no-console", action="store_true", help="run without the web console")
+    p.add_argument("--perception", choices=("truth", "vision"), default="truth",
+                   help="the controller's lane pose: ground truth + sensing noise (default) or "
+                   "the onboard camera + lane-pose estimator")
+    p.add_argument("--on-unknown", choices=("stop", "slow"), default="stop",
+                   help="command while the vision estimate is unknown (default stop)")
     p.add_argument("--sampler", choices=("argmax", "random", "langevin"), default=None,
                    help="how the action is drawn from pi* (default: the preset's, argmax)")
     p.add_argument("--mcap", type=Path, default=None, metavar="FILE",
@@ -86,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         preset=args.preset, seed=args.seed, duration=args.duration, out=out, track=args.track,
         camera_fps=args.fps, link_host=args.link_host, link_port=args.link_port,
         link_token=args.link_token, timeout_s=args.timeout, safe_mode=args.safe_mode,
-        ideal=args.ideal, mcap=args.mcap,
+        ideal=args.ideal, mcap=args.mcap, perception=args.perception,
+        on_unknown=args.on_unknown,
     )
     token = args.token
     if not args.no_console and token is None and not is_loopback(args.http_host):

@@ -61,6 +61,11 @@ class LiveConfig:
         little of both).
     history_s : float
         Length of the state history kept for viewers (plots), s.
+    perception : {"truth", "vision"}
+        The controller's lane pose: ground truth plus sensing noise, or the onboard camera and
+        the lane-pose estimator.
+    on_unknown : {"stop", "slow"}
+        The command while the vision estimate is unknown.
     mcap : Path or None
         Also record the run as an MCAP file (lane pose, preference, policy, command, camera).
     """
@@ -81,6 +86,8 @@ class LiveConfig:
     safe_mode: str = "stop"
     ideal: bool = False
     history_s: float = 60.0
+    perception: str = "truth"
+    on_unknown: str = "stop"
     mcap: Path | None = None
 
     def __post_init__(self) -> None:
@@ -99,6 +106,12 @@ class LiveConfig:
             raise ValueError(f"LiveConfig.ideal must be true or false, got {self.ideal!r}")
         if self.track not in TRACKS:
             raise ValueError(f"LiveConfig.track must be one of {TRACKS}, got {self.track!r}")
+        if self.perception not in ("truth", "vision"):
+            raise ValueError(f"LiveConfig.perception must be 'truth' or 'vision', got "
+                             f"{self.perception!r}")
+        if self.on_unknown not in ("stop", "slow"):
+            raise ValueError(f"LiveConfig.on_unknown must be 'stop' or 'slow', got "
+                             f"{self.on_unknown!r}")
         if self.safe_mode not in SAFE_MODES:
             raise ValueError(
                 f"LiveConfig.safe_mode must be one of {SAFE_MODES}, got {self.safe_mode!r}")

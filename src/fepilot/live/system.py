@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from fepilot.core.sampling import sample_index
 from fepilot.experiments.metrics import compute_metrics
 from fepilot.experiments.runner import RunResult, Testbed
-from fepilot.experiments.sensors import TruthSensor
+from fepilot.experiments.sensors import SafeReaction, make_sensor
 from fepilot.human.scripted import Schedule
 from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
@@ -53,7 +53,7 @@ from fepilot.sim.vehicle import Vehicle
 log = logging.getLogger("fepilot.live")
 
 #: Columns of log.csv beyond the experiments' (RunLog.COLUMNS).
-LIVE_COLUMNS: tuple[str, ...] = ("wall_time", "episode", "safe", "halt", "compute_ms")
+LIVE_COLUMNS: tuple[str, ...] = ("wall_time", "episode", "safe", "halt", "compute_ms", "known")
 
 
 def _camera_renderer(track: Track) -> RenderFn:
@@ -96,7 +96,9 @@ class LiveSystem:
         self._sense_rng, act_rng, self._policy_rng = rng.spawn(3)
         self.start_pose = self.track.pose_at(0.0, tb.start_d, tb.start_phi)
         self.vehicle = Vehicle(self.testbed.vehicle, self.start_pose, act_rng)
-        self.sensor = TruthSensor(self.testbed.sensing)
+        self.sensor = make_sensor(config.perception, noise=self.testbed.sensing)
+        self.reaction = SafeReaction(config.on_unknown)  # while the lane pose is unknown
+        self._x_est = np.zeros(2)  # the last valid lane pose estimate, held when none comes
         self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode)
         self.link = LinkServer(self.inbox, config.link_host, config.link_port, config.link_token)
         self.frames = FrameStream(render or _camera_renderer(self.track), self.pose_now,
@@ -276,9 +278,13 @@ class LiveSystem:
         t = self.step_index * self.params.dt
         d, phi, _ = self.sensor.measure(self.track, pose, self._sense_rng, t=t,
                                         command=self.command)
+        known = math.isfinite(d) and math.isfinite(phi)
+        if known:
+            self._x_est = np.array([d, phi])
+        x = self._x_est  # no estimate: hold the last valid one (and react below)
+        d, phi = float(x[0]), float(x[1])
         status = self.inbox.status()
         pref = status.preference
-        x = np.array([d, phi])
         pol = self.controller.policy(x, pref)  # pi*(u|x) (Eq. optimal_integrated_policy)
         v, omega = pol.chosen
         index = pol.index
@@ -290,8 +296,7 @@ class LiveSystem:
             # above is still what the console shows.
             v, omega = self.controller.act(x, pref, rng=self._policy_rng)
             index = -1
-        if not (math.isfinite(v) and math.isfinite(omega)):  # never send NaN
-            v, omega = 0.0, 0.0
+        v, omega = self.reaction.apply(v, omega, known)  # unknown pose: stop or slow; never NaN
         compute_ms = 1e3 * (time.perf_counter() - t_in)
         truth = self.track.lane_pose(*pose)
         row = {
@@ -301,7 +306,7 @@ class LiveSystem:
             "preference": pref.value, "segment": truth.segment, "curvature": truth.curvature,
             "x": pose[0], "y": pose[1], "theta": pose[2], "d_true": truth.d,
             "phi_true": truth.phi, "wall_time": now - self._t_start, "episode": self.episode,
-            "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms,
+            "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms, "known": int(known),
         }
         self._log_row(row, truth.s)
         if self.mcap is not None:
@@ -402,7 +407,7 @@ class LiveSystem:
             "curvature": truth.curvature, "x": pose[0], "y": pose[1], "theta": pose[2],
             "d_true": truth.d, "phi_true": truth.phi,
             "wall_time": time.perf_counter() - self._t_start, "episode": self.episode,
-            "safe": int(status.safe), "halt": 1, "compute_ms": 0.0,
+            "safe": int(status.safe), "halt": 1, "compute_ms": 0.0, "known": 1,
         }
         if self.log is not None:
             self.log.write(row)
