@@ -82,3 +82,15 @@ def test_serve_refuses_a_busy_port(tmp_path):
         _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert "cannot bind the console" in stderr
+
+
+def test_serve_mcap_without_a_file_records_beside_the_log(tmp_path):
+    from mcap.reader import make_reader
+
+    out = tmp_path / "run"
+    proc = serve(out, "--duration", "1", "--mcap")
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 0, stderr
+    with (out / "run.mcap").open("rb") as f:
+        commands = [m for _, c, m in make_reader(f).iter_messages() if c.topic == "/command"]
+    assert len(commands) == len(read_log(out / "log.csv")["step"])

@@ -60,13 +60,17 @@ def register(subparsers: Any) -> None:
                    help="command while the vision estimate is unknown (default stop)")
     p.add_argument("--sampler", choices=("argmax", "random", "langevin"), default=None,
                    help="how the action is drawn from pi* (default: the preset's, argmax)")
-    p.add_argument("--mcap", type=Path, default=None, metavar="FILE",
-                   help="also record the run as MCAP (Foxglove): pose, preference, policy, "
-                   "command, camera")
+    p.add_argument("--mcap", type=Path, nargs="?", const=BESIDE_LOG, default=None,
+                   metavar="FILE", help="also record the run as MCAP (Foxglove): pose, "
+                   "preference, policy, command, camera (default FILE: run.mcap in --out)")
     p.add_argument("--open", action="store_true", help="open the console in a web browser")
     p.add_argument("--no-browser", action="store_true",
                    help="do not open a browser (the default; accepted for scripts)")
     p.set_defaults(func=run)
+
+
+#: ``--mcap`` given without a file (argparse turns this const into a Path too).
+BESIDE_LOG = "<out>/run.mcap"
 
 
 def default_out(root: Path = Path("runs")) -> Path:
@@ -87,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     if not (args.duration > 0):
         raise ValueError(f"--duration must be positive, got {args.duration}")
     out = args.out if args.out is not None else default_out()
+    if args.mcap is not None and str(args.mcap) == BESIDE_LOG:  # --mcap alone: beside log.csv
+        args.mcap = out / "run.mcap"
     config = LiveConfig(
         preset=args.preset, seed=args.seed, duration=args.duration, out=out, track=args.track,
         camera_fps=args.fps, link_host=args.link_host, link_port=args.link_port,
