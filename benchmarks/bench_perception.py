@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.sim.camera import Camera, Effects
+from fepilot.sim.camera import Appearance, Camera, Effects
 from fepilot.sim.track import Track
 
 
@@ -53,7 +53,10 @@ def main() -> None:
     # a drive around the lap at 0.2 m/s, 20 frames/s (the estimator's state follows the road)
     poses = [tr.pose_at(s, 0.04 * np.sin(s * 3.7), 0.25 * np.sin(s * 5.7 + 1.0))
              for s in np.arange(0.0, tr.length, 0.01)]
-    for name, cam in (("clean", Camera(effects=Effects.none())), ("effects", Camera())):
+    full_near = Appearance(half_res_near=False)  # every row at full resolution, for reference
+    for name, cam in (("clean", Camera(effects=Effects.none())), ("effects", Camera()),
+                      ("clean, full-resolution near rows",
+                       Camera(appearance=full_near, effects=Effects.none()))):
         r, total = time_camera(tr, poses, cam, name == "effects")
         print(f"{name:8s} render {r:.2f} ms  render+estimate {total:.2f} ms")
     # baseline: per-frame numpy projection of every pixel + nearest-texel lookup

@@ -59,3 +59,33 @@ def test_bad_input() -> None:
         Camera(effects=Effects.none()).render(Track.straight(1.0), float("nan"), 0.0, 0.0)
     with pytest.raises(ValueError, match="unknown Effects key 'glare'"):
         Effects.from_dict({"glare": 1})
+
+
+def test_half_resolution_near_rows_match_full_resolution() -> None:
+    # the near rows (a texel covers >= 2 x 2 pixels there) from the half-resolution grid agree
+    # with the full-resolution render except inside the anti-aliased paint edges; far rows
+    # are the same render
+    from fepilot.sim.camera import Appearance
+
+    tr = Track.loop()
+    half = Camera(effects=Effects.none())
+    full = Camera(appearance=Appearance(half_res_near=False), effects=Effects.none())
+    split = half._r0 + half._rs
+    assert 0.2 * 480 < 480 - split < 0.5 * 480  # a real share of the image is near rows
+    for s in (0.3, 1.1, 2.5):
+        x, y, th = tr.pose_at(s, 0.02, 0.2)
+        a = full.render(tr, x, y, th).astype(int)
+        b = half.render(tr, x, y, th).astype(int)
+        np.testing.assert_array_equal(a[:split], b[:split])
+        diff = np.abs(a - b)[split:]
+        assert diff.mean() < 0.5 and np.mean(diff > 8) < 0.01 and diff.max() < 60
+
+
+def test_noise_has_the_drawn_sigma() -> None:
+    tr = Track.loop()
+    clean = Camera(effects=Effects.none())
+    noisy = Camera(effects=Effects((1.0, 1.0), 0.0, (0.0, 0.0), (0.0, 0.0), (4.0, 4.0)))
+    x, y, th = tr.pose_at(0.3, 0.0, 0.0)
+    d = (noisy.render(tr, x, y, th, np.random.default_rng(0)).astype(float)
+         - clean.render(tr, x, y, th).astype(float))[200:]  # floor, away from clipping
+    assert abs(d.std() - 4.0) < 0.2 and abs(d.mean()) < 0.1

@@ -100,14 +100,14 @@ class Segments:
         Segment end points (u, v), processing-image pixels.
     color : array (N,) int
         ``WHITE`` (0) or ``YELLOW`` (1).
-    paint : array (N, 2) float
-        A point just beside the segment's middle on the side where the paint lies; for an
-        ambiguous segment (paint on both sides or none) it equals the middle.
+    side : array (N,) float
+        Where the paint lies: +1 on the side of the image normal (-dv, du) of the segment
+        (du, dv) = end - start, -1 opposite, 0 ambiguous (paint on both sides or none).
     """
 
     points: NDArray[np.float64]
     color: NDArray[np.int64]
-    paint: NDArray[np.float64]
+    side: NDArray[np.float64]
 
     def __len__(self) -> int:
         return len(self.color)
@@ -115,7 +115,7 @@ class Segments:
     @classmethod
     def empty(cls) -> Segments:
         """No segments."""
-        return cls(np.zeros((0, 2, 2)), np.zeros(0, np.int64), np.zeros((0, 2)))
+        return cls(np.zeros((0, 2, 2)), np.zeros(0, np.int64), np.zeros(0))
 
 
 class LineDetector:
@@ -141,8 +141,9 @@ class LineDetector:
         self.row0 = int(rows[0]) if len(rows) else 0
         band = self.roi[self.row0 :]
         self._roi8 = band.astype(np.uint8) * 255
-        self._roi_idx = np.flatnonzero(band.ravel())[::3]  # sample for the median
         self._kernel = np.ones((c.dilate, c.dilate), np.uint8)
+        self._hi_w = np.array([180, c.white_s_max, 255], np.float64)
+        self._hi_y = np.array([c.yellow_h[1], 255, 255], np.float64)
         self.masks: dict[str, NDArray[np.uint8]] = {}
 
     def shrink(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
@@ -152,9 +153,18 @@ class LineDetector:
         if frame.shape[1] == c.proc_width and frame.shape[0] == c.proc_height:
             return frame[self.row0 :]
         top = round(self.row0 * frame.shape[0] / c.proc_height)  # the band's first frame row
-        small = cv2.resize(frame[top:], (c.proc_width, c.proc_height - self.row0),
-                           interpolation=cv2.INTER_AREA)
-        return np.asarray(small, np.uint8)
+        band: Any = frame[top:]
+        size = (c.proc_width, c.proc_height - self.row0)
+        # a power-of-two factor in both directions: repeated halving (2 x 2 means, OpenCV's
+        # fast path) gives the same area average, within a grey level, at a third of the cost
+        n = max(round(math.log2(band.shape[1] / size[0])), 0)
+        if band.shape[:2] == (size[1] << n, size[0] << n):
+            for _ in range(n):
+                band = cv2.resize(band, (band.shape[1] // 2, band.shape[0] // 2),
+                                  interpolation=cv2.INTER_AREA)
+        if band.shape[:2] != (size[1], size[0]):
+            band = cv2.resize(band, size, interpolation=cv2.INTER_AREA)
+        return np.asarray(band, np.uint8)
 
     def detect(self, small: NDArray[np.uint8]) -> Segments:
         """Segments of the processing band from ``shrink`` (a full processing-size image is
@@ -165,51 +175,55 @@ class LineDetector:
         if small.shape[:2] != self._roi8.shape:
             raise ValueError(f"detect: expected a {self._roi8.shape[1]}x{self._roi8.shape[0]} "
                              f"band, got {small.shape[1]}x{small.shape[0]}")
-        hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
-        v = hsv[..., 2].ravel()[self._roi_idx]
-        v_floor = float(np.median(v)) if len(v) else 0.0
+        hsv = np.asarray(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), np.uint8)
+        v_floor = self._floor_brightness(hsv)
         lo_w = np.array([0, 0, min(v_floor + c.white_v_above, 254)], np.float64)
-        hi_w = np.array([180, c.white_s_max, 255], np.float64)
         lo_y = np.array([c.yellow_h[0], c.yellow_s_min, min(v_floor + c.yellow_v_above, 254)],
                         np.float64)
-        hi_y = np.array([c.yellow_h[1], 255, 255], np.float64)
-        white: NDArray[np.uint8] = np.bitwise_and(
-            np.asarray(cv2.inRange(hsv, lo_w, hi_w), np.uint8), self._roi8)
-        yellow: NDArray[np.uint8] = np.bitwise_and(
-            np.asarray(cv2.inRange(hsv, lo_y, hi_y), np.uint8), self._roi8)
-        gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
-        edges = np.asarray(cv2.Canny(gray, c.canny[0], c.canny[1]), np.uint8)
+        masks = np.empty((2, *self._roi8.shape), np.uint8)  # white, yellow
+        white, yellow = masks[WHITE], masks[YELLOW]
+        cv2.bitwise_and(cv2.inRange(hsv, lo_w, self._hi_w), self._roi8, dst=white)
+        cv2.bitwise_and(cv2.inRange(hsv, lo_y, self._hi_y), self._roi8, dst=yellow)
+        edges = np.asarray(cv2.Canny(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), c.canny[0],
+                                     c.canny[1]), np.uint8)
         self.masks = {"white": white, "yellow": yellow, "edges": edges}
-        parts = []
-        for code, mask in ((WHITE, white), (YELLOW, yellow)):
-            gated = np.bitwise_and(edges, np.asarray(cv2.dilate(mask, self._kernel), np.uint8))
+        pts_l, col_l = [], []
+        for code in (WHITE, YELLOW):
+            gated = cv2.bitwise_and(edges, cv2.dilate(masks[code], self._kernel))
             lines = cv2.HoughLinesP(gated, 1, math.pi / 180, c.hough_threshold,
                                     minLineLength=c.hough_min_length, maxLineGap=c.hough_max_gap)
             if lines is not None:
-                pts = lines.reshape(-1, 2, 2).astype(np.float64)
-                parts.append((pts, np.full(len(pts), code, np.int64), mask))
-        if not parts:
+                pts_l.append(lines.reshape(-1, 2, 2))
+                col_l.append(np.full(len(lines), code, np.int64))
+        if not pts_l:
             return Segments.empty()
-        points = np.concatenate([p[0] for p in parts])
-        color = np.concatenate([p[1] for p in parts])
-        paint = np.concatenate([self._paint_side(p[0], p[2]) for p in parts])
-        shift = np.array([0.0, float(self.row0)])  # band -> full processing image
-        return Segments(points + shift, color, paint + shift)
+        points = np.concatenate(pts_l).astype(np.float64)
+        color = np.concatenate(col_l)
+        side = self._paint_side(points, color, masks)
+        points[..., 1] += self.row0  # band -> full processing image
+        return Segments(points, color, side)
 
-    def _paint_side(self, pts: NDArray[np.float64], mask: NDArray[np.uint8]) -> NDArray[np.float64]:
-        """For segments (N, 2, 2): a point beside each middle on the painted side (N, 2)."""
-        mid = pts.mean(axis=1)
+    def _floor_brightness(self, hsv: NDArray[np.uint8]) -> float:
+        """Median brightness (V) of the floor region: the midpoint of its V histogram."""
+        hist = cv2.calcHist([hsv], [2], self._roi8, [256], [0, 256]).ravel()
+        total = float(hist.sum())
+        if total <= 0:
+            return 0.0
+        return float(np.searchsorted(np.cumsum(hist), 0.5 * total))
+
+    def _paint_side(self, pts: NDArray[np.float64], color: NDArray[np.int64],
+                    masks: NDArray[np.uint8]) -> NDArray[np.float64]:
+        """For segments (N, 2, 2) (band coordinates) of the given colours: on which side of
+        each the paint lies in that colour's mask (``Segments.side``), probed at
+        ``side_offset`` pixels beside the middle."""
+        mid = 0.5 * (pts[:, 0] + pts[:, 1])
         t = pts[:, 1] - pts[:, 0]
-        n = np.column_stack([-t[:, 1], t[:, 0]]) / np.maximum(
-            np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
-        off = self.config.side_offset * n
-        h, w = mask.shape
-
-        def at(p: NDArray[np.float64]) -> NDArray[np.bool_]:
-            u = np.clip(np.rint(p[:, 0]).astype(np.int64), 0, w - 1)
-            vv = np.clip(np.rint(p[:, 1]).astype(np.int64), 0, h - 1)
-            return np.asarray(mask[vv, u] > 0)
-
-        plus, minus = at(mid + off), at(mid - off)
-        side = plus.astype(np.float64) - minus.astype(np.float64)  # +1, -1 or 0 (ambiguous)
-        return np.asarray(mid + side[:, None] * off)
+        off = (self.config.side_offset / np.maximum(np.hypot(t[:, 0], t[:, 1]), 1e-9))[:, None] \
+            * np.stack([-t[:, 1], t[:, 0]], axis=1)
+        h, w = self._roi8.shape
+        # the masks at mid + off and mid - off, both in one lookup (2N points)
+        q = np.rint(np.concatenate([mid + off, mid - off])).astype(np.int64)
+        hit = masks[np.concatenate([color, color]), np.clip(q[:, 1], 0, h - 1),
+                    np.clip(q[:, 0], 0, w - 1)] > 0
+        n = len(mid)
+        return hit[:n].astype(np.float64) - hit[n:]  # +1, -1 or 0 (ambiguous)

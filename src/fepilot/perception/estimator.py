@@ -91,10 +91,26 @@ class LanePoseEstimator:
                              np.arange(c.proc_height, dtype=np.float64))
         g, ok = self._cal.image_to_ground(self._to_frame(np.column_stack([uu.ravel(),
                                                                            vv.ravel()])))
+        #: floor point (robot frame) and validity of every processing pixel: segment end
+        #: points are whole processing pixels, so projecting them is a table look-up
+        self._ground = g.reshape(c.proc_height, c.proc_width, 2)
+        self._ground_ok = ok.reshape(c.proc_height, c.proc_width).copy()
+        self._orient = self._orientation(g.reshape(c.proc_height, c.proc_width, 2), ok)
         reach = self.filter.config.range_max + 0.1
         ok &= (g[:, 0] > 0) & (np.hypot(g[:, 0], g[:, 1]) <= reach)
         self._detector = LineDetector(c, ok.reshape(c.proc_height, c.proc_width))
         self._size = (width, height)
+
+    @staticmethod
+    def _orientation(g: FloatArray, ok: NDArray[np.bool_]) -> float:
+        """Sign of the Jacobian determinant of the processing image -> floor map over the
+        floor it sees (+1 or -1; the map does not fold there): it tells on which side of a
+        floor segment a point beside the image segment lands."""
+        gu, gv = g[:-1, 1:] - g[:-1, :-1], g[1:, :-1] - g[:-1, :-1]  # d/du, d/dv
+        det = gu[..., 0] * gv[..., 1] - gu[..., 1] * gv[..., 0]
+        okk = ok.reshape(g.shape[:2])
+        sel = okk[:-1, :-1] & okk[1:, :-1] & okk[:-1, 1:]
+        return 1.0 if float(np.median(det[sel])) >= 0 else -1.0 if sel.any() else 1.0
 
     def _to_frame(self, uv: FloatArray) -> FloatArray:
         """Processing-image pixels -> frame pixels (pixel centres aligned)."""
@@ -107,20 +123,25 @@ class LanePoseEstimator:
         if n == 0:
             return GroundSegments(np.zeros((0, 2, 2)), np.zeros(0, np.int64),
                                   np.zeros(0, bool), np.zeros(0))
-        mid = segs.points.mean(axis=1)
-        uv = np.concatenate([segs.points[:, 0], segs.points[:, 1], segs.paint])
-        g, ok = self._cal.image_to_ground(self._to_frame(uv))
-        g1, g2, gp = g[:n], g[n : 2 * n], g[2 * n :]
-        valid = ok[:n] & ok[n : 2 * n] & ok[2 * n :]
-        t = g2 - g1
-        t = t * np.where(t[:, :1] < 0, -1.0, 1.0)  # oriented forward, as the vote does
-        nl = np.column_stack([-t[:, 1], t[:, 0]])
-        paint_left = np.sum(nl * (gp - 0.5 * (g1 + g2)), axis=1) > 0
-        ambiguous = np.all(np.abs(segs.paint - mid) < 1e-9, axis=1)
-        length = np.linalg.norm(segs.points[:, 1] - segs.points[:, 0], axis=1)
-        weight = np.where(valid & ~ambiguous, length, 0.0)  # evidence: edge pixels
-        pts = np.stack([g1, g2], axis=1)
-        pts = np.where(valid[:, None, None], pts, 0.0)
+        p = segs.points
+        ui, vi = np.rint(p[..., 0]).astype(np.int64), np.rint(p[..., 1]).astype(np.int64)
+        h, w = self._ground_ok.shape
+        if (np.array_equal(p[..., 0], ui) and np.array_equal(p[..., 1], vi)
+                and ui.min() >= 0 and vi.min() >= 0 and ui.max() < w and vi.max() < h):
+            g = self._ground[vi, ui]  # (N, 2, 2): whole pixels, the table of ``_prepare``
+            valid = self._ground_ok[vi[:, 0], ui[:, 0]] & self._ground_ok[vi[:, 1], ui[:, 1]]
+        else:
+            gg, ok = self._cal.image_to_ground(self._to_frame(p.reshape(-1, 2)))
+            g, valid = gg.reshape(n, 2, 2), ok.reshape(n, 2).all(axis=1)
+        t = g[:, 1] - g[:, 0]
+        forward = np.where(t[:, 0] < 0, -1.0, 1.0)  # orientation the vote uses
+        # side of the paint: the image normal (-t_v, t_u) maps to the floor segment's left
+        # when the map's Jacobian determinant is positive (cross(J a, J b) = det J cross(a, b))
+        paint_left = segs.side * forward * self._orient > 0
+        ti = p[:, 1] - p[:, 0]
+        length = np.hypot(ti[:, 0], ti[:, 1])
+        weight = np.where(valid & (segs.side != 0), length, 0.0)  # evidence: edge pixels
+        pts = np.where(valid[:, None, None], g, 0.0)
         return GroundSegments(pts, segs.color, paint_left, weight)
 
     def process(

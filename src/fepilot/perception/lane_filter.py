@@ -23,11 +23,26 @@ from fepilot.perception.votes import (
     GroundSegments,
     LaneGeometry,
     SegmentFrame,
+    ShapeTable,
     from_dict,
     shape_votes,
 )
 
 FloatArray = NDArray[np.float64]
+#: cell offsets (di, dj) of the four bilinear neighbours, shaped to broadcast over (K, N)
+_CORNERS = (np.array([0.0, 0.0, 1.0, 1.0])[:, None, None],
+            np.array([0.0, 1.0, 0.0, 1.0])[:, None, None])
+
+
+def _gauss_kernel(sigma: float) -> FloatArray:
+    """The 1-D Gaussian kernel cv2.GaussianBlur uses for a float64 image (4 sigma each side)."""
+    return np.asarray(cv2.getGaussianKernel(round(sigma * 8 + 1) | 1, sigma, cv2.CV_64F))
+
+
+def _blur(img: FloatArray, kx: FloatArray, ky: FloatArray,
+          border: int = cv2.BORDER_REFLECT_101) -> FloatArray:
+    """Separable Gaussian blur (kernel kx along rows, ky along columns)."""
+    return np.asarray(cv2.sepFilter2D(img, -1, kx, ky, borderType=border))
 
 
 @dataclass(frozen=True)
@@ -161,6 +176,15 @@ class HistogramLaneFilter:
         self.shapes = RoadShapes(np.array(self.geometry.curvatures, dtype=np.float64), near,
                                  far, c.change_step, round(c.change_max / c.change_step),
                                  c.change_rate, c.shape_jump, c.shape_blur)
+        self._table = ShapeTable(self.shapes.k1, self.shapes.k2, self.shapes.lc)
+        # fixed per-frame geometry: the grid's cell indices and the Gaussian kernels (as
+        # cv2.GaussianBlur builds them, applied by the cheaper cv2.sepFilter2D)
+        self._cols = np.broadcast_to(np.arange(self.n_phi, dtype=np.float64),
+                                     (self.n_d, self.n_phi))
+        self._rows = np.arange(self.n_d, dtype=np.float64)[:, None]
+        self._k_noise = (_gauss_kernel(max(c.sigma_phi / c.delta_phi, 1e-3)),
+                         _gauss_kernel(max(c.sigma_d / c.delta_d, 1e-3)))
+        self._k_vote = _gauss_kernel(0.7)
         self.reset()
 
     def reset(self) -> None:
@@ -172,6 +196,17 @@ class HistogramLaneFilter:
         self.blind = self.config.max_blind_steps + 1
         self.informed = False  # whether the belief has been updated since the reset
         self.last_votes = 0.0
+
+    @property
+    def belief(self) -> FloatArray:
+        """The normalized histogram (n_d, n_phi); assign a new array rather than editing it in
+        place (the mode is cached per belief)."""
+        return self._belief
+
+    @belief.setter
+    def belief(self, value: FloatArray) -> None:
+        self._belief = value
+        self._mode: tuple[float, float, float] | None = None  # (d, phi, confidence)
 
     @property
     def change_ahead(self) -> float:
@@ -194,16 +229,13 @@ class HistogramLaneFilter:
         # outside the grid)
         dphi = (omega - v * self.curvature) * dt  # heading change relative to the lane
         phi0 = self.phi_centres - dphi
-        col = np.broadcast_to((np.arange(self.n_phi) - dphi / c.delta_phi)[None, :],
-                              self.belief.shape)
-        row = np.arange(self.n_d)[:, None] - (v * np.sin(phi0) * dt / c.delta_d)[None, :]
-        moved = cv2.remap(self.belief, col.astype(np.float32), row.astype(np.float32),
-                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0,))
+        col = (self._cols - dphi / c.delta_phi).astype(np.float32)
+        row = (self._rows - (v * dt / c.delta_d) * np.sin(phi0)).astype(np.float32)
+        moved = cv2.remap(self.belief, col, row, cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0,))
         self.belief = np.asarray(moved, dtype=np.float64)
-        sd, sp = c.sigma_d / c.delta_d, c.sigma_phi / c.delta_phi
-        if sd > 0 or sp > 0:
-            self.belief = cv2.GaussianBlur(self.belief, (0, 0), sigmaX=max(sp, 1e-3),
-                                           sigmaY=max(sd, 1e-3), borderType=cv2.BORDER_CONSTANT)
+        if c.sigma_d > 0 or c.sigma_phi > 0:
+            self.belief = _blur(self.belief, *self._k_noise, cv2.BORDER_CONSTANT)
         self._normalize()
         self.shapes.predict(v * math.cos(phi_mode) * dt)  # progress along the lane
 
@@ -211,21 +243,19 @@ class HistogramLaneFilter:
         """Bilinear accumulation of weights at (d, phi) (K, N) into grids (K, n_d, n_phi)."""
         c = self.config
         K = d.shape[0]
-        w = np.broadcast_to(w, d.shape)
         fd = (d - c.d_range[0]) / c.delta_d - 0.5
         fp = (phi - c.phi_range[0]) / c.delta_phi - 0.5
         i0, j0 = np.floor(fd), np.floor(fp)
         ad, ap = fd - i0, fp - j0
+        # the four neighbouring cells of every vote at once, (4, K, N): offsets (0|1, 0|1)
+        di, dj = _CORNERS
+        i, j = i0 + di, j0 + dj
+        wt = ((1 - ad) + di * (2 * ad - 1)) * ((1 - ap) + dj * (2 * ap - 1)) * w
+        ok = (i >= 0) & (i < self.n_d) & (j >= 0) & (j < self.n_phi)
         cells = self.n_d * self.n_phi
-        base = (np.arange(K) * cells)[:, None]
-        out = np.zeros(K * cells)
-        for di, wd in ((0, 1 - ad), (1, ad)):
-            for dj, wp in ((0, 1 - ap), (1, ap)):
-                i, j = (i0 + di).astype(np.int64), (j0 + dj).astype(np.int64)
-                ok = (i >= 0) & (i < self.n_d) & (j >= 0) & (j < self.n_phi)
-                out += np.bincount((base + i * self.n_phi + j)[ok], (w * wd * wp)[ok],
-                                   minlength=out.size)
-        return out.reshape(K, self.n_d, self.n_phi)
+        flat = (np.arange(K) * cells)[:, None] + i * self.n_phi + j
+        out = np.bincount(flat[ok].astype(np.int64), wt[ok], minlength=K * cells)
+        return np.asarray(out, np.float64).reshape(K, self.n_d, self.n_phi)
 
     def _lookup(self, grid: FloatArray, d: FloatArray, phi: FloatArray) -> FloatArray:
         """Bilinear interpolation of a (n_d, n_phi) grid at (d, phi) (any shape); 0 outside."""
@@ -250,25 +280,26 @@ class HistogramLaneFilter:
         total_w = float(sf.weight.sum())
         if total_w < c.min_votes:
             return self._blind()
+        sf = sf.select(sf.weight > 0)  # segments that do not vote need no votes
         sh = self.shapes
         idx = sh.candidates(c.shape_prune, c.shape_coarse)
         mode = self.estimate()
-        d, phi, ok = shape_votes(sf, sh.k1[idx], sh.k2[idx], sh.lc[idx], (mode.d, mode.phi))
-        w = np.where(ok, sf.weight[None, :], 0.0)  # (E, N)
+        d, phi, ok = self._table.votes(sf, idx, (mode.d, mode.phi))
         if self.informed:
             # evidence of each shape: how well its votes agree with the predicted belief
             # (smoothed by the vote kernel); outliers are floored (robust mean log-likelihood)
-            b = cv2.GaussianBlur(self.belief, (0, 0), 0.7)
-            b = b / max(float(b.max()), 1e-300)
-            like = np.log(c.shape_floor + np.where(ok, self._lookup(b, d, phi), 0.0))
+            b = _blur(self.belief, self._k_vote, self._k_vote)
+            b *= 1.0 / max(float(b.max()), 1e-300)
+            like = np.log(c.shape_floor + ok * self._lookup(b, d, phi))
             ll = c.shape_gain * (like @ sf.weight) / total_w
             k = sh.update(idx, ll)
             pos = int(np.flatnonzero(idx == k)[0])
-            hist = self._splat(d[pos : pos + 1], phi[pos : pos + 1], w[pos : pos + 1])[0]
+            w = ok[pos : pos + 1] * sf.weight  # (1, N)
+            hist = self._splat(d[pos : pos + 1], phi[pos : pos + 1], w)[0]
         else:
             # nothing known yet: the pure piece whose votes are the most consistent
             pure = np.flatnonzero(~np.isfinite(sh.lc[idx]))
-            hists = self._splat(d[pure], phi[pure], w[pure])
+            hists = self._splat(d[pure], phi[pure], ok[pure] * sf.weight)
             peak = cv2.GaussianBlur(hists.transpose(1, 2, 0), (0, 0), 1.5)
             peak = peak.reshape(-1, len(pure)).max(axis=0)
             j = int(np.argmax(peak))
@@ -278,7 +309,7 @@ class HistogramLaneFilter:
         total = float(hist.sum())
         if total < c.min_votes:
             return self._blind()
-        like2 = cv2.GaussianBlur(hist, (0, 0), 0.7) + c.vote_floor * total / hist.size
+        like2 = _blur(hist, self._k_vote, self._k_vote) + c.vote_floor * total / hist.size
         self.belief = self.belief * like2  # Bayes: posterior ∝ prior x likelihood
         self.curvature = float(sh.k1[k])
         self.shape = k
@@ -299,7 +330,7 @@ class HistogramLaneFilter:
             self.belief = np.full_like(self.belief, 1.0 / self.belief.size)
             self.informed = False
         else:
-            self.belief /= s
+            self.belief = self.belief / s
 
     # ------------------------------------------------------------------ estimate
     def estimate(self) -> FilterEstimate:
@@ -308,6 +339,13 @@ class HistogramLaneFilter:
         The mode cell is refined by the belief-weighted mean over its 3 x 3 neighbourhood;
         the confidence is the belief mass within two cells of the mode.
         """
+        if self._mode is None:
+            self._mode = self._refined_mode()
+        d, phi, conf = self._mode
+        known = self.blind <= self.config.max_blind_steps and conf >= self.config.min_confidence
+        return FilterEstimate(d, phi, conf, self.curvature, bool(known))
+
+    def _refined_mode(self) -> tuple[float, float, float]:
         b = self.belief
         i, j = np.unravel_index(int(np.argmax(b)), b.shape)
         i0, i1 = max(i - 1, 0), min(i + 2, self.n_d)
@@ -317,8 +355,7 @@ class HistogramLaneFilter:
         d = float((win * self._D[i0:i1, j0:j1]).sum() / s)
         phi = float((win * self._P[i0:i1, j0:j1]).sum() / s)
         conf = float(b[max(i - 2, 0) : i + 3, max(j - 2, 0) : j + 3].sum())
-        known = self.blind <= self.config.max_blind_steps and conf >= self.config.min_confidence
-        return FilterEstimate(d, phi, conf, self.curvature, bool(known))
+        return d, phi, conf
 
 
 def votes(segs: GroundSegments, geometry: LaneGeometry, cfg: LaneFilterConfig

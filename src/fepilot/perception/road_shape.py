@@ -56,7 +56,11 @@ class RoadShapes:
         # the pure hypothesis a change point type becomes once reached, and the one it leaves
         self._to_pure = np.array([k_list.index(float(k)) for k in far[: self.T]], np.int64)
         self._from_pure = np.array([k_list.index(float(k)) for k in near[: self.T]], np.int64)
-        self._types_of = [np.flatnonzero(self._from_pure == i) for i in range(self.K)]
+        # per change-point type: share of its near piece's new change points (1 / (types
+        # leaving that piece x cells)); per pure piece: whether any type leaves it
+        n_from = np.bincount(self._from_pure, minlength=self.K)
+        self._new_share = 1.0 / (n_from[self._from_pure] * max(self.L, 1))
+        self._has_types = n_from > 0
         self.reset()
 
     def reset(self) -> None:
@@ -89,7 +93,7 @@ class RoadShapes:
             shifted = np.zeros((self.T, self.L))
             tail = padded[:, i + 1 : i + 1 + self.L]
             shifted[:, : tail.shape[1]] = tail
-            np.add.at(pure, self._to_pure, reached)
+            pure += np.bincount(self._to_pure, reached, minlength=self.K)
             trans = shifted
             b = min(self.blur * ds / self.step, 0.3)  # odometry noise of the change point
             if b > 0:
@@ -101,10 +105,8 @@ class RoadShapes:
                 trans = sm
             # a change point appears ahead of a pure piece (uniform over the lc grid)
             q = min(self.new_rate * ds, 0.5)
-            for i, types in enumerate(self._types_of):
-                if len(types):
-                    trans[types] += q * pure[i] / (len(types) * self.L)
-                    pure[i] *= 1 - q
+            trans += (q * pure[self._from_pure] * self._new_share)[:, None]
+            pure[self._has_types] *= 1 - q
             p = np.concatenate([pure, trans.ravel()])
         p = (1.0 - self.jump) * p + self.jump / self.H
         self.prob = p / p.sum()

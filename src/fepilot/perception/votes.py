@@ -139,6 +139,9 @@ class SegmentFrame:
         Lateral offset of the edge each segment lies on (``LaneGeometry.edge_offsets``), m.
     weight : array (N,)
         Vote weights; zero for segments that must not vote (too far, across the road).
+    offset : array (N,)
+        ``y_e - n . m``: the lateral position of the robot relative to a straight edge through
+        the segment, measured along the segment's normal, m.
     """
 
     m: FloatArray
@@ -146,6 +149,7 @@ class SegmentFrame:
     heading: FloatArray
     y_e: FloatArray
     weight: FloatArray
+    offset: FloatArray
 
     @classmethod
     def build(cls, segs: GroundSegments, geometry: LaneGeometry, range_max: float,
@@ -157,10 +161,10 @@ class SegmentFrame:
         """
         p, q = segs.points[:, 0], segs.points[:, 1]
         t = q - p
-        t = t * np.where(t[:, :1] < 0, -1.0, 1.0)  # orient forward
-        L = np.maximum(np.linalg.norm(t, axis=1), 1e-12)
-        t = t / L[:, None]
-        n = np.column_stack([-t[:, 1], t[:, 0]])  # left normal
+        # orient forward and normalize
+        t = t * (np.where(t[:, 0] < 0, -1.0, 1.0) / np.maximum(np.hypot(t[:, 0], t[:, 1]),
+                                                              1e-12))[:, None]
+        n = np.stack([-t[:, 1], t[:, 0]], axis=1)  # left normal
         m = 0.5 * (p + q)
         y_e = geometry.edge_offsets()[segs.color, segs.paint_left.astype(np.int64)]
         heading = np.arctan2(t[:, 1], t[:, 0])
@@ -168,40 +172,119 @@ class SegmentFrame:
         w = segs.weight * (np.abs(heading) <= max_heading) * (r <= range_max)
         if math.isfinite(range_scale):
             w = w * np.exp(-r / range_scale)
-        return cls(m, n, heading, y_e, w)
+        return cls(m, n, heading, y_e, w, y_e - (n[:, 0] * m[:, 0] + n[:, 1] * m[:, 1]))
+
+    def select(self, keep: NDArray[np.bool_]) -> SegmentFrame:
+        """The segments where ``keep`` (N,) is true."""
+        return SegmentFrame(self.m[keep], self.n[keep], self.heading[keep], self.y_e[keep],
+                            self.weight[keep], self.offset[keep])
 
 
-def piece_vote(sf: SegmentFrame, p0x: FloatArray, p0y: FloatArray, h0: FloatArray,
-               k: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """(d, phi) putting each segment on its edge of a lane piece that starts at (p0x, p0y)
-    with heading h0 and curvature k (lane frame: origin at the robot's foot point on the lane
-    centre line, x along the lane).
+class ShapeTable:
+    """The lane pieces of a set of road-shape hypotheses, computed once (they do not change
+    between frames): for hypothesis h, curvature k1[h] up to arc length lc[h] ahead (``inf``:
+    no change), k2[h] beyond.
 
-    Shapes broadcast: hypotheses (H, 1) against segments (N,). Also returns a validity mask.
+    Rows 0..U-1 of the piece table are the distinct first pieces (starting at the robot's foot
+    point, heading 0), rows U + h the second piece of hypothesis h (starting at the change
+    point). A straight piece votes through ``a`` = nu . P0 and cos h0, an arc through its
+    edge circle's centre C, 1 / k and sign(k).
     """
-    mx, my, nx, ny = sf.m[:, 0], sf.m[:, 1], sf.n[:, 0], sf.n[:, 1]
-    y_e = sf.y_e
-    # straight piece: the edge is the line nu . X = nu . P0 + y_e with nu = (-sin h0, cos h0);
-    # the robot at (0, d) with heading phi sees it at X = (0, d) + R(phi) m
-    phi_s = h0 - sf.heading
-    c, s = np.cos(phi_s), np.sin(phi_s)
-    rx, ry = c * mx - s * my, s * mx + c * my  # R(phi) m
-    nux, nuy = -np.sin(h0), np.cos(h0)
-    d_s = (nux * p0x + nuy * p0y + y_e - nux * rx - nuy * ry) / np.where(nuy > 1e-6, nuy, 1e-6)
-    # arc: the edge is a circle of signed radius 1/k - y_e about C = P0 + nu / k, whose centre
-    # is seen at C_r = m + rho n; rotating C_r onto C - (0, d) gives (d, phi)
-    ks = np.where(k == 0.0, 1.0, k)
-    Cx, Cy = p0x + nux / ks, p0y + nuy / ks
-    rho = 1.0 / ks - y_e
-    crx, cry = mx + rho * nx, my + rho * ny
-    under = crx**2 + cry**2 - Cx**2
-    d_a = Cy - np.sign(ks) * np.sqrt(np.maximum(under, 0.0))
-    phi_a = np.arctan2(Cy - d_a, Cx) - np.arctan2(cry, crx)
-    line = k == 0.0
-    d = np.where(line, d_s, d_a)
-    phi = np.mod(np.where(line, phi_s, phi_a) + np.pi, 2 * np.pi) - np.pi
-    ok = np.where(line, nuy > 1e-6, under >= 0.0)
-    return d, phi, ok
+
+    def __init__(self, k1: FloatArray, k2: FloatArray, lc: FloatArray) -> None:
+        self.k1, self.k2, self.lc = (np.asarray(a, np.float64) for a in (k1, k2, lc))
+        self.pieces, self.first = np.unique(self.k1, return_inverse=True)
+        U = len(self.pieces)
+        self.change = np.isfinite(self.lc)
+        # the second piece starts where the first ends, at arc length lc along the centre line
+        lcf = np.where(self.change, self.lc, 0.0)
+        k1s = np.where(self.k1 == 0.0, 1.0, self.k1)
+        h0 = self.k1 * lcf
+        p0x = np.where(self.k1 == 0.0, lcf, np.sin(h0) / k1s)
+        p0y = np.where(self.k1 == 0.0, 0.0, (1.0 - np.cos(h0)) / k1s)
+        k = np.concatenate([self.pieces, np.where(self.change, self.k2, 0.0)])
+        h0 = np.concatenate([np.zeros(U), h0])
+        p0x, p0y = np.concatenate([np.zeros(U), p0x]), np.concatenate([np.zeros(U), p0y])
+        self.line = k == 0.0
+        ks = np.where(self.line, 1.0, k)
+        nux, nuy = -np.sin(h0), np.cos(h0)  # the piece's left normal at its start
+        self.h0 = h0
+        self.a = nux * p0x + nuy * p0y  # straight: the edge is nu . X = a + y_e
+        self.line_ok = nuy > 1e-6
+        self.cos_h0 = np.where(self.line_ok, nuy, 1e-6)
+        self.cx, self.cy = p0x + nux / ks, p0y + nuy / ks  # arc: centre C = P0 + nu / k
+        self.inv_k, self.sign_k = 1.0 / ks, np.sign(ks)
+
+    def votes(self, sf: SegmentFrame, idx: NDArray[np.int64],
+              ref: tuple[float, float] | None = None
+              ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """Votes (d, phi) and validity, (E, N), of the segments under hypotheses ``idx`` (E,).
+
+        Which piece a segment lies on is decided from its position along the lane seen from
+        ``ref`` = (d, phi) (the predicted pose) when given, else from its own first-piece vote.
+        """
+        U = len(self.pieces)
+        d1u, phi1u, ok1u = self._eval(sf, np.arange(U))
+        rows = self.first[idx]
+        d, phi, ok = d1u[rows], phi1u[rows], ok1u[rows]
+        pos = np.flatnonzero(self.change[idx])
+        if len(pos) == 0:
+            return d, phi, ok
+        h = idx[pos]
+        d2, phi2, ok2 = self._eval(sf, U + h)
+        if ref is None:
+            along = arc_position(d[pos], phi[pos], sf.m, self.k1[h][:, None])
+        else:
+            ku = self.pieces[:, None]
+            along = arc_position(np.full_like(ku, ref[0]), np.full_like(ku, ref[1]), sf.m,
+                                 ku)[self.first[h]]
+        on1 = along <= self.lc[h][:, None]  # the segment lies on the first piece
+        d[pos] = np.where(on1, d[pos], d2)
+        phi[pos] = np.where(on1, phi[pos], phi2)
+        ok[pos] = np.where(on1, ok[pos], ok2)
+        return d, phi, ok
+
+    def _eval(self, sf: SegmentFrame, rows: NDArray[np.int64]
+              ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """(d, phi, ok), (R, N), of the segments on their edges of pieces ``rows`` (R,)."""
+        line = self.line[rows]
+        if line.all():
+            return self._line(sf, rows)
+        if not line.any():
+            return self._arc(sf, rows)
+        R, N = len(rows), len(sf.heading)
+        d, phi, ok = np.empty((R, N)), np.empty((R, N)), np.empty((R, N), bool)
+        d[line], phi[line], ok[line] = self._line(sf, rows[line])
+        d[~line], phi[~line], ok[~line] = self._arc(sf, rows[~line])
+        return d, phi, ok
+
+    def _line(self, sf: SegmentFrame, rows: NDArray[np.int64]
+              ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        # the robot at (0, d) with heading phi = h0 - heading sees the segment's middle at
+        # X = (0, d) + R(phi) m, and nu . R(phi) m = n . m (the segment's offset along its own
+        # normal), so nu . X = a + y_e gives d = (a + y_e - n . m) / cos h0
+        d = (self.a[rows][:, None] + sf.offset) / self.cos_h0[rows][:, None]
+        ok = np.empty(d.shape, bool)
+        ok[...] = self.line_ok[rows][:, None]
+        return d, wrap(self.h0[rows][:, None] - sf.heading), ok
+
+    def _arc(self, sf: SegmentFrame, rows: NDArray[np.int64]
+             ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        # the edge is a circle of signed radius 1/k - y_e about C, whose centre is seen at
+        # C_r = m + rho n; rotating C_r onto C - (0, d) gives (d, phi)
+        cx, cy = self.cx[rows][:, None], self.cy[rows][:, None]
+        rho = self.inv_k[rows][:, None] - sf.y_e
+        crx, cry = sf.m[:, 0] + rho * sf.n[:, 0], sf.m[:, 1] + rho * sf.n[:, 1]
+        under = crx * crx + cry * cry - cx * cx
+        ay = self.sign_k[rows][:, None] * np.sqrt(np.maximum(under, 0.0))  # C - (0, d) = (cx, ay)
+        # phi: the angle from C_r to C - (0, d), as atan2(cross, dot) (already in (-pi, pi])
+        phi = np.arctan2(crx * ay - cry * cx, crx * cx + cry * ay)
+        return cy - ay, phi, under >= 0.0
+
+
+def wrap(a: FloatArray) -> FloatArray:
+    """Angles (|a| < 3 pi) wrapped to [-pi, pi]."""
+    return np.asarray(a - (2 * np.pi) * np.rint(a * (0.5 / np.pi)))
 
 
 def arc_position(d: FloatArray, phi: FloatArray, m: FloatArray, k: FloatArray) -> FloatArray:
@@ -210,8 +293,7 @@ def arc_position(d: FloatArray, phi: FloatArray, m: FloatArray, k: FloatArray) -
     c, s = np.cos(phi), np.sin(phi)
     qx, qy = c * m[:, 0] - s * m[:, 1], d + s * m[:, 0] + c * m[:, 1]
     ks = np.where(k == 0.0, 1.0, k)
-    ang = np.arctan2(qy - 1.0 / ks, qx) - np.arctan2(-1.0 / ks, 0.0)
-    ang = np.mod(ang + np.pi, 2 * np.pi) - np.pi
+    ang = wrap(np.arctan2(qy - 1.0 / ks, qx) - np.arctan2(-1.0 / ks, 0.0))
     return np.where(k == 0.0, qx, ang / ks)
 
 
@@ -219,28 +301,6 @@ def shape_votes(sf: SegmentFrame, k1: FloatArray, k2: FloatArray, lc: FloatArray
                 ref: tuple[float, float] | None = None
                 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """Votes (d, phi) and validity, (H, N), of the segments under shape hypotheses (H,) each:
-    curvature k1 up to arc length lc ahead (``inf``: no change), k2 beyond.
-
-    Which piece a segment lies on is decided from its position along the lane seen from
-    ``ref`` = (d, phi) (the predicted pose) when given, else from its own first-piece vote.
-    """
-    k1c, k2c, lcc = k1[:, None], k2[:, None], lc[:, None]
-    zero = np.zeros_like(k1c)
-    d1, phi1, ok1 = piece_vote(sf, zero, zero, zero, k1c)
-    change = np.isfinite(lcc)
-    if not change.any():
-        return d1, phi1, ok1
-    # the second piece starts where the first ends, at arc length lc along the lane centre
-    lcf = np.where(change, lcc, 0.0)
-    k1s = np.where(k1c == 0.0, 1.0, k1c)
-    h0 = k1c * lcf
-    p0x = np.where(k1c == 0.0, lcf, np.sin(h0) / k1s)
-    p0y = np.where(k1c == 0.0, 0.0, (1.0 - np.cos(h0)) / k1s)
-    d2, phi2, ok2 = piece_vote(sf, p0x, p0y, h0, k2c)
-    if ref is None:
-        along = arc_position(d1, phi1, sf.m, k1c)
-    else:
-        rd, rp = np.full_like(d1, ref[0]), np.full_like(d1, ref[1])
-        along = arc_position(rd, rp, sf.m, k1c)
-    first = along <= lcc  # the segment lies on the first piece
-    return np.where(first, d1, d2), np.where(first, phi1, phi2), np.where(first, ok1, ok2)
+    curvature k1 up to arc length lc ahead (``inf``: no change), k2 beyond (see
+    ``ShapeTable.votes``; a filter keeps its table instead of rebuilding it per frame)."""
+    return ShapeTable(k1, k2, lc).votes(sf, np.arange(len(k1)), ref)

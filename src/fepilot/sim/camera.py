@@ -4,8 +4,10 @@ The floor (road surface, white outer lines, yellow dashed centre line, the groun
 road) is rasterized once per track into a top-down texture. Every image pixel's ray is
 intersected with the floor once per camera (through the calibration's distortion and
 image -> ground homography), which gives its ground point in the robot frame; a frame is then
-one affine map of those points to texture coordinates and one ``cv2.remap``. Pixels whose ray
-misses the floor, or meets it beyond ``max_range``, show the background (a wall). Lighting
+one affine map of those points to texture coordinates and one ``cv2.remap`` (the near rows,
+where the texture is magnified at least 2x, from a half-resolution grid upsampled bilinearly:
+``Appearance.half_res_near``). Pixels whose ray misses the floor, or meets it beyond
+``max_range``, show the background (a wall). Lighting
 (gain, colour cast, offset), blur and sensor noise are applied afterwards.
 """
 
@@ -63,6 +65,10 @@ class Appearance:
         Extra floor around the track's bounds inside the texture, m.
     seed : int
         Seed of the texture's mottling and of the sensor-noise bank.
+    half_res_near : bool
+        Render the near rows, where one texel covers at least 2 x 2 pixels, at half
+        resolution and upsample them bilinearly (a quarter fewer remapped pixels for the default
+        camera; the picture differs only inside the anti-aliased paint edges).
     """
 
     road: BGR = (46, 44, 42)
@@ -77,8 +83,11 @@ class Appearance:
     max_range: float = 3.0
     margin: float = 0.6
     seed: int = 0
+    half_res_near: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.half_res_near, bool):
+            raise ValueError(f"Appearance.half_res_near must be a bool, got {self.half_res_near!r}")
         for name in ("road", "floor", "white", "yellow", "wall_top", "wall_bottom"):
             _check_bgr(name, getattr(self, name))
         for name in ("texture_res", "road_margin", "max_range", "margin"):
@@ -172,6 +181,7 @@ class Camera:
     """
 
     NOISE_BANK = 4
+    NOISE_SCALE = 32.0
 
     def __init__(
         self,
@@ -192,20 +202,53 @@ class Camera:
         rows = np.flatnonzero(ok.any(axis=1))
         self._r0 = int(rows[0]) if len(rows) else H
         g = g.reshape(H, W, 2)[self._r0 :]
-        self._gx = np.ascontiguousarray(np.where(ok[self._r0 :], g[..., 0], 0.0), np.float32)
-        self._gy = np.ascontiguousarray(np.where(ok[self._r0 :], g[..., 1], 0.0), np.float32)
-        self._sky = np.flatnonzero(~ok[self._r0 :].ravel())  # background pixels of the block
+        ok_b = ok[self._r0 :]
+        near = self._near_grid(g, ok_b) if app.half_res_near else None
+        #: block rows [0, rs) are rendered at full resolution, [rs, end) from the half grid
+        self._rs = near[0] if near is not None else len(ok_b)
+        self._near = near
+        gf = g[: self._rs]
+        self._gx = np.ascontiguousarray(np.where(ok_b[: self._rs], gf[..., 0], 0.0), np.float32)
+        self._gy = np.ascontiguousarray(np.where(ok_b[: self._rs], gf[..., 1], 0.0), np.float32)
         t = np.clip(np.arange(H) / max(self._r0, 1), 0.0, 1.0)[:, None, None]
         top, bot = np.array(app.wall_top, float), np.array(app.wall_bottom, float)
         wall = top + (bot - top) * t  # vertical gradient down to the horizon
         self._wall = np.ascontiguousarray(np.broadcast_to(wall, (H, W, 3)).astype(np.uint8))
-        self._wall_block = self._wall[self._r0 :].reshape(-1, 3)[self._sky]
+        # background pixels of the full-resolution rows, as a cv2.copyTo mask
+        self._sky_mask = np.where(ok_b[: self._rs], 0, 255).astype(np.uint8)
+        self._wall_block = np.ascontiguousarray(self._wall[self._r0 : self._r0 + self._rs])
         rng = np.random.default_rng(app.seed)
-        self._noise = (rng.standard_normal((self.NOISE_BANK, H + 16, W + 16, 3)) * 16).astype(
-            np.int16
-        )  # unit-variance noise x 16, cropped at random offsets per frame
+        # unit-variance noise as uint8 (128 + 32 z, |z| <= 4), cropped at random offsets per
+        # frame: adding two uint8 images is OpenCV's fast path
+        z = rng.standard_normal((self.NOISE_BANK, H + 16, W + 16, 3))
+        self._noise = np.clip(np.rint(128.0 + self.NOISE_SCALE * z), 0, 255).astype(np.uint8)
         self._texture: tuple[Any, _Texture] | None = None
         self._levels = np.arange(256, dtype=np.float64)[:, None]  # grey levels, (256, 1)
+
+    def _near_grid(self, g: NDArray[np.float64], ok: NDArray[np.bool_]
+                   ) -> tuple[int, NDArray[np.float32], NDArray[np.float32]] | None:
+        """The near part of the block (floor points g (h, W, 2), validity ok (h, W)): its first
+        row rs, where from there down one pixel covers at most half a texel in both
+        directions, and the floor points (x, y) of a half-resolution grid over it (one sample
+        per 2 x 2 pixels, padded by one sample on every side). None when too small."""
+        res = self.appearance.texture_res
+        h, W = ok.shape
+        lat = np.hypot(*np.moveaxis(np.diff(g, axis=1), -1, 0)).max(axis=1)  # per row
+        lon = np.hypot(*np.moveaxis(np.diff(g, axis=0), -1, 0)).max(axis=1)
+        fine = (lat <= 0.5 * res) & (np.append(lon, lon[-1:]) <= 0.5 * res) & ok.all(axis=1)
+        coarse = np.flatnonzero(~fine)
+        rs = int(coarse[-1]) + 1 if len(coarse) else 0
+        if h - rs < 8:
+            return None
+        nh, nw = (h - rs + 1) // 2 + 2, (W + 1) // 2 + 2
+        # sample j covers pixels base + 2j, base + 2j + 1: its centre is at base + 2j + 0.5
+        uu, vv = np.meshgrid(2.0 * np.arange(nw) - 1.5,
+                             2.0 * np.arange(nh) + (self._r0 + rs - 1.5))
+        gh, okh = self.calibration.image_to_ground(np.column_stack([uu.ravel(), vv.ravel()]))
+        if not okh.all():
+            return None
+        gh = gh.reshape(nh, nw, 2).astype(np.float32)
+        return rs, np.ascontiguousarray(gh[..., 0]), np.ascontiguousarray(gh[..., 1])
 
     # ------------------------------------------------------------------ texture
     def texture(self, track: TrackLike) -> _Texture:
@@ -239,20 +282,35 @@ class Camera:
         res = self.appearance.texture_res
         c, s = math.cos(theta), math.sin(theta)
         # world = R(theta) p_robot + (x, y); texture column/row of a world point (pixel centres)
-        mx = cv2.addWeighted(self._gx, c / res, self._gy, -s / res, (x - tex.x0) / res - 0.5)
-        my = cv2.addWeighted(self._gx, -s / res, self._gy, -c / res, (tex.y1 - y) / res - 0.5)
+        ax, bx, cx = c / res, -s / res, (x - tex.x0) / res - 0.5
+        ay, by, cy = -s / res, -c / res, (tex.y1 - y) / res - 0.5
         out = np.empty(self.shape, np.uint8)
         out[: self._r0] = self._wall[: self._r0]
         fl = self.appearance.floor
+        border = (fl[0], fl[1], fl[2])
         block = out[self._r0 :]
         # an image row is a lateral line on the floor: when the robot looks along x, that line
         # runs down a texture column, so the transposed texture is read instead (same result)
         along_x = abs(c) > abs(s) and tex.image_t is not None
-        src, m1, m2 = (tex.image_t, my, mx) if along_x else (tex.image, mx, my)
+        src = tex.image_t if along_x else tex.image
         assert src is not None
-        cv2.remap(src, m1, m2, cv2.INTER_LINEAR, dst=block,
-                  borderMode=cv2.BORDER_CONSTANT, borderValue=(fl[0], fl[1], fl[2]))
-        block.reshape(-1, 3)[self._sky] = self._wall_block
+
+        def lookup(gx: Any, gy: Any, dst: Any = None) -> Any:
+            mx = cv2.addWeighted(gx, ax, gy, bx, cx)
+            my = cv2.addWeighted(gx, ay, gy, by, cy)
+            m1, m2 = (my, mx) if along_x else (mx, my)
+            return cv2.remap(src, m1, m2, cv2.INTER_LINEAR, dst=dst,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=border)
+
+        far = block[: self._rs]
+        lookup(self._gx, self._gy, far)
+        cv2.copyTo(self._wall_block, self._sky_mask, far)
+        if self._near is not None:
+            half = lookup(self._near[1], self._near[2])
+            up = cv2.resize(half, (2 * half.shape[1], 2 * half.shape[0]),
+                            interpolation=cv2.INTER_LINEAR)
+            near = block[self._rs :]
+            near[...] = up[2 : 2 + near.shape[0], 2 : 2 + near.shape[1]]  # drop the padding
         return self._effects(out, rng)
 
     def _effects(self, img: Any, rng: np.random.Generator | None) -> NDArray[np.uint8]:
@@ -278,7 +336,8 @@ class Camera:
                 oy, ox = (int(v) for v in rng.integers(0, 16, 2))
                 H, W = img.shape[:2]
                 noise = self._noise[k, oy : oy + H, ox : ox + W]
-                img = cv2.addWeighted(img, 1.0, noise, sigma / 16.0, 0.0, dtype=cv2.CV_8U)
+                a = sigma / self.NOISE_SCALE  # img + sigma z
+                img = cv2.addWeighted(img, 1.0, noise, a, -128.0 * a)
         return np.asarray(img, np.uint8)
 
 

@@ -1,0 +1,51 @@
+"""Detector shrink and ground projection against direct OpenCV / calibration computations."""
+
+import cv2
+import numpy as np
+
+from fepilot.perception.detector import WHITE, Segments
+from fepilot.perception.estimator import LanePoseEstimator
+from fepilot.sim.camera import Camera
+from fepilot.sim.track import Track
+
+
+def test_shrink_is_the_area_average() -> None:
+    tr = Track.loop()
+    cam = Camera()
+    frame = cam.render(tr, *tr.pose_at(0.4, 0.02, 0.1), np.random.default_rng(2))
+    est = LanePoseEstimator(cam.calibration)
+    est.process(frame)
+    det = est._detector
+    small = det.shrink(frame)
+    top = det.row0 * 4
+    direct = cv2.resize(frame[top:], (160, 120 - det.row0), interpolation=cv2.INTER_AREA)
+    assert small.shape == direct.shape
+    assert np.abs(small.astype(int) - direct).max() <= 1
+
+
+def test_projection_table_matches_the_calibration() -> None:
+    cam = Camera()
+    est = LanePoseEstimator(cam.calibration)
+    est.process(np.zeros((480, 640, 3), np.uint8))
+    rng = np.random.default_rng(0)
+    pts = np.stack([rng.integers(10, 150, (20, 2)), rng.integers(70, 119, (20, 2))], axis=-1)
+    segs = Segments(pts.astype(np.float64), np.full(20, WHITE), np.ones(20))
+    ground = est.project(segs)
+    # independent: each end point's frame pixel centre through the calibration
+    uv = (pts.reshape(-1, 2) + 0.5) * 4.0 - 0.5
+    g, ok = cam.calibration.image_to_ground(uv)
+    assert ok.all()
+    np.testing.assert_allclose(ground.points.reshape(-1, 2), g, atol=1e-9)
+    # the paint side: side +1 (image normal (-dv, du)) must be the floor side of the forward
+    # segment on which a point 1.5 px along that normal from the image middle lands, both
+    # projected directly
+    t = pts[:, 1] - pts[:, 0]
+    mid = pts.mean(axis=1)
+    side_px = mid + 1.5 * np.stack([-t[:, 1], t[:, 0]], 1) / np.hypot(t[:, 0], t[:, 1])[:, None]
+    gp, _ = cam.calibration.image_to_ground((side_px + 0.5) * 4.0 - 0.5)
+    gm, _ = cam.calibration.image_to_ground((mid + 0.5) * 4.0 - 0.5)
+    g1, g2 = ground.points[:, 0], ground.points[:, 1]
+    tg = (g2 - g1) * np.where(g2[:, :1] < g1[:, :1], -1.0, 1.0)
+    rel = gp - gm
+    left = tg[:, 0] * rel[:, 1] - tg[:, 1] * rel[:, 0] > 0
+    np.testing.assert_array_equal(ground.paint_left, left)
