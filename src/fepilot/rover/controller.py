@@ -310,10 +310,11 @@ class Controller:
         d, phi = float(x[0]), float(x[1])
         f = (1.0, d, phi, math.sin(phi), math.cos(phi))
         g = np.array([f[i] * f[j] for i, j in PAIRS])  # the 15 features of quadratic.py
-        loss = self._quadratic.loss(g)
-        if not np.all(np.isfinite(loss)):  # only for absurd states, e.g. d = 1e300
+        logits = self._prior_logits[pref] - self._quadratic.loss(g)
+        index = int(np.argmax(logits))  # NaN would win the argmax, so one check suffices
+        if not math.isfinite(logits[index]):  # only for absurd states, e.g. d = 1e300
             raise ValueError(f"loss overflows at state {x.tolist()}: no finite command exists")
-        return int(np.argmax(self._prior_logits[pref] - loss))
+        return index
 
     def policy_batch(
         self, states: ArrayLike, preferences: Preference | str | Sequence[Preference | str]

@@ -86,7 +86,7 @@ class QuadraticLoss:
         W[0] += 0.5 * (2 * ratio - 2 - 2 * np.log(ratio))  # the KL constant (0 if sigmas equal)
         # d'/d_scale is linear in f; g holds f in the columns (0, j) since f_0 = 1.
         A = np.zeros((15, M))
-        A[:5] = a / ds
+        A[:5] = a * (cost.beta / ds)  # beta d'/d_scale: the barrier's argument, scaled
         self.M = M
         self.coef = np.ascontiguousarray(np.concatenate([W, A], axis=1))  # (15, 2M)
         self.cost = cost
@@ -94,19 +94,21 @@ class QuadraticLoss:
     def loss(self, g: FloatArray) -> FloatArray:
         """l~ at the predicted mean for features g (..., 15) -> (..., M)."""
         out = g @ self.coef
-        quad, d_bar = out[..., : self.M], out[..., self.M :]
+        quad, beta_d_bar = out[..., : self.M], out[..., self.M :]
         c = self.cost
-        z = np.abs(d_bar)
-        z -= c.d_th
-        z *= c.beta
-        # softplus(z) = max(z, 0) + log(1 + exp(-|z|)): overflow-free; absolute error <= 1e-16.
-        t = np.abs(z)
-        np.negative(t, out=t)
-        np.exp(t, out=t)
-        t += 1.0
-        np.log(t, out=t)
-        np.maximum(z, 0.0, out=z)
-        z += t
+        z = np.abs(beta_d_bar)
+        z -= c.beta * c.d_th  # z = beta (|d_bar| - d_th)
+        if z.size <= 4096:  # one state: a single ufunc call is cheapest
+            np.logaddexp(0.0, z, out=z)  # softplus, overflow-free
+        else:  # many states: the SIMD-friendly form is faster per element
+            # softplus(z) = max(z, 0) + log(1 + exp(-|z|)); absolute error <= 1e-16.
+            t = np.abs(z)
+            np.negative(t, out=t)
+            np.exp(t, out=t)
+            t += 1.0
+            np.log(t, out=t)
+            np.maximum(z, 0.0, out=z)
+            z += t
         z *= z
         z *= c.gamma_barrier / c.beta**2
         z += quad
