@@ -14,8 +14,9 @@ from fepilot.recording.csvlog import read_log
 
 def test_experiment_writes_an_mcap_that_matches_its_log(tmp_path):
     out = tmp_path / "lap"
-    assert main(["experiment", "lap", "--out", str(out), "--duration", "4", "--mcap",
-                 "--figures", "none", "--quiet"]) == 0
+    rc = main(["experiment", "lap", "--out", str(out), "--duration", "4", "--mcap",
+               "--figures", "none", "--quiet"])
+    assert rc == 0
     log = read_log(out / "log.csv")
     topics: dict[str, list[dict]] = {}
     with (out / "run.mcap").open("rb") as f:

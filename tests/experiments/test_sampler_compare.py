@@ -17,8 +17,9 @@ from fepilot.human.scripted import load_scenario
 @pytest.mark.slow
 def test_sampler_comparison_writes_its_table_and_figure(tmp_path):
     out = tmp_path / "cmp"
-    assert main(["experiment", "samplers", "--out", str(out), "--runs", "1", "--duration", "8",
-                 "--quiet"]) == 0
+    rc = main(["experiment", "samplers", "--out", str(out), "--runs", "1", "--duration", "8",
+               "--quiet"])
+    assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"argmax", "grid-random", "langevin-mode", "langevin-sample"}
     assert (out / "sampler_compare.png").stat().st_size > 10_000

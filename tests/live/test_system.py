@@ -29,7 +29,8 @@ def test_finite_run_logs_every_step_and_ends_with_zero(make_system):
     assert tuple(header) == COLUMNS + LIVE_COLUMNS
     metrics = json.loads((system.out / "metrics.json").read_text())
     assert metrics["steps"] == n + 1
-    assert metrics["live"]["stop_reason"] == "duration reached"
+    stop_reason = metrics["live"]["stop_reason"]
+    assert stop_reason == "duration reached"
     assert metrics["live"]["final_command"] == [0.0, 0.0]
     assert (system.out / "config.toml").read_text().startswith("[rover]")
 
