@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import fields
 from typing import Any
@@ -31,3 +32,15 @@ def check_keys(
             close = difflib.get_close_matches(str(key), names, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else f"; known: {', '.join(names)}"
             raise ValueError(f"unknown {name} key {key!r}{hint}")
+
+
+def check_finite_numbers(obj: object, names: Iterable[str] | None = None) -> None:
+    """Raise ``ValueError`` naming the first field of the dataclass ``obj`` (or of ``names``)
+    that is not a finite int or float."""
+    owner = type(obj).__name__
+    if names is None:
+        names = (f.name for f in fields(obj))  # type: ignore[arg-type]
+    for name in names:
+        v = getattr(obj, name)
+        if not isinstance(v, int | float) or not math.isfinite(v):
+            raise ValueError(f"{owner}.{name} must be a finite number, got {v!r}")

@@ -24,12 +24,12 @@ whether the camera sees the palm or the back of the hand (:func:`palm_facing`).
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass, fields
+from dataclasses import astuple, dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fepilot.core.config import check_keys
+from fepilot.core.config import check_finite_numbers, check_keys
 
 __all__ = [
     "FINGERS",
@@ -89,10 +89,7 @@ class HandGeometry:
     depth_weight: float = 1.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, int | float) or not np.isfinite(v):
-                raise ValueError(f"HandGeometry.{f.name} must be a finite number, got {v!r}")
+        check_finite_numbers(self)
         if self.finger_ratio <= 0 or self.depth_weight < 0:
             raise ValueError("HandGeometry: finger_ratio must be > 0 and depth_weight >= 0")
         if self.thumb_side >= self.thumb_out:

@@ -13,13 +13,13 @@ parameters (``RoverParams``): a mismatch between the two is a feature of the tes
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.core.config import check_keys
+from fepilot.core.config import check_finite_numbers, check_keys
 
 FloatArray = NDArray[np.float64]
 
@@ -58,10 +58,7 @@ class VehicleConfig:
     delay: float = 0.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise ValueError(f"VehicleConfig.{f.name} must be a finite number, got {v!r}")
+        check_finite_numbers(self)
         for name in ("period", "substep", "wheel_base", "wheel_speed_max"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"VehicleConfig.{name} must be positive")
@@ -112,10 +109,7 @@ class SensingNoise:
     phi_bias: float = 0.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise ValueError(f"SensingNoise.{f.name} must be a finite number, got {v!r}")
+        check_finite_numbers(self)
         if self.d_std < 0 or self.phi_std < 0:
             raise ValueError(f"SensingNoise d_std and phi_std must be >= 0, "
                              f"got {self.d_std}, {self.phi_std}")
