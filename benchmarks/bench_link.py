@@ -25,7 +25,7 @@ import numpy as np
 from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
 
-HANDS = Path("/work/shared/data/hands")
+HANDS = Path(__file__).resolve().parents[1] / "tests" / "data" / "hands"
 
 
 def _client(port: int) -> socket.socket:

@@ -17,7 +17,7 @@ from fepilot.human.mapping import GestureMapping
 from fepilot.human.pbtxt import parse_text_proto, read_landmark_fixture
 from fepilot.rover.preferences import Preference
 
-from .conftest import HANDS, needs_data
+from .conftest import HANDS
 
 P = Preference
 
@@ -43,7 +43,6 @@ def rotate_z(points: np.ndarray, angle: float) -> np.ndarray:
     return points @ R.T
 
 
-@needs_data
 @pytest.mark.parametrize("name", sorted(FIXTURES))
 def test_fixture_finger_states_and_command(name: str) -> None:
     fx = read_landmark_fixture(HANDS / "landmarks" / name)
@@ -55,7 +54,6 @@ def test_fixture_finger_states_and_command(name: str) -> None:
         assert bits(finger_states(fx.world_landmarks)) == want_bits
 
 
-@needs_data
 @pytest.mark.parametrize("name", sorted(FIXTURES))
 def test_fixture_under_rotation_mirror_and_scale(name: str) -> None:
     """In-plane rotations (every 15 degrees), mirror images, scale and shift change nothing."""
@@ -71,7 +69,6 @@ def test_fixture_under_rotation_mirror_and_scale(name: str) -> None:
         assert ["".join(map(str, row.astype(int))) for row in got] == [want] * len(angles)
 
 
-@needs_data
 def test_authors_rule_fails_where_ours_holds() -> None:
     """The authors' image-axis rule on a mirrored fist fixture reads the thumb as up (Left)."""
     fx = read_landmark_fixture(HANDS / "landmarks" / "fist_landmarks.pbtxt")
@@ -122,7 +119,6 @@ def test_text_proto_parser() -> None:
             parse_text_proto(bad)
 
 
-@needs_data
 def test_fixture_reader() -> None:
     fx = read_landmark_fixture(HANDS / "landmarks" / "fist_landmarks.pbtxt")
     assert fx.landmarks.shape == (21, 3) and fx.world_landmarks is not None

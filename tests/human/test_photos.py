@@ -11,7 +11,7 @@ from fepilot.human.gestures import GestureConfig, GestureRecognizer
 from fepilot.human.mapping import GestureMapping
 from fepilot.rover.preferences import Preference
 
-from .conftest import HANDS, LABELS, needs_data
+from .conftest import HANDS, LABELS
 
 P = Preference
 
@@ -22,7 +22,6 @@ def recognizer() -> Iterator[GestureRecognizer]:
         yield rec
 
 
-@needs_data
 @pytest.mark.parametrize("mirror", [False, True], ids=["photo", "mirror"])
 @pytest.mark.parametrize("row", LABELS, ids=[r["file"] for r in LABELS])
 def test_photo_gives_its_labelled_command(
@@ -42,7 +41,6 @@ def test_photo_gives_its_labelled_command(
         assert r.handedness in ("Left", "Right")
 
 
-@needs_data
 def test_mirror_flips_handedness_not_the_command(recognizer: GestureRecognizer) -> None:
     for name in ("hagrid_like.jpg", "rpscv_rock.png", "hagrid_stop.jpg"):
         img = cv2.imread(str(HANDS / name))
@@ -52,7 +50,6 @@ def test_mirror_flips_handedness_not_the_command(recognizer: GestureRecognizer) 
         assert a.palm_facing == b.palm_facing
 
 
-@needs_data
 def test_no_hand_keep_and_confidence_threshold() -> None:
     cfg = GestureConfig(mapping=GestureMapping(no_hand="keep"), min_score=1.0)
     with GestureRecognizer(cfg, static_image_mode=True) as rec:

@@ -16,7 +16,7 @@ from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
 from fepilot.rover.preferences import Preference
 
-from .conftest import HANDS, needs_data
+from .conftest import HANDS
 
 P = Preference
 
@@ -58,7 +58,6 @@ def distinct(seq: list[P]) -> list[P]:
     return [p for i, p in enumerate(seq) if i == 0 or p != seq[i - 1]]
 
 
-@needs_data
 @pytest.mark.slow
 def test_recognizer_on_a_video_file(video: Path) -> None:
     cap = cv2.VideoCapture(str(video))
@@ -77,7 +76,6 @@ def test_recognizer_on_a_video_file(video: Path) -> None:
     assert distinct(out)[-len(SEQUENCE):] == [c for _, c in SEQUENCE]
 
 
-@needs_data
 @pytest.mark.slow
 def test_gesture_command_drives_a_real_link_server(video: Path) -> None:
     inbox = PreferenceInbox(timeout_s=5.0)
