@@ -6,6 +6,7 @@ import hashlib
 import io
 import re
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -60,10 +61,13 @@ def test_independent_md5_reproduces_the_published_std_msgs_sums() -> None:
     assert known["std_msgs/ColorRGBA"] == "a29a96539573343b1310c73607334b00"
 
 
-def test_shipped_msg_files_are_the_reference_definitions() -> None:
-    from tests.support import shared_dir
+#: Duckietown's published definitions (dt-ros-commons; origin and licence in SOURCE.md there).
+REFERENCE_DIR = Path(__file__).resolve().parents[1] / "data" / "duckietown_msgs"
 
-    ref = shared_dir() / "reference" / "duckietown_msgs"
+
+def test_shipped_msg_files_are_the_reference_definitions() -> None:
+    ref = REFERENCE_DIR
+    assert (ref / "SOURCE.md").is_file()
     for name in MESSAGE_NAMES:
         assert (MSG_DIR / f"{name}.msg").read_bytes() == (ref / f"{name}.msg").read_bytes()
 
