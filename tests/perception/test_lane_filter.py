@@ -115,3 +115,77 @@ def test_road_shapes_move_change_points_closer() -> None:
     assert float(rs.prob @ np.where(np.isfinite(rs.lc), rs.lc, 0.0)) == pytest.approx(0.11)
     rs.predict(0.12)  # the robot is past the joint: on the curve
     assert rs.prob[1] == pytest.approx(1.0)
+
+
+def _moments(f: HistogramLaneFilter) -> tuple[float, float, float, float]:
+    b = f.belief
+    md = float((b.sum(axis=1) * f.d_centres).sum())
+    mp = float((b.sum(axis=0) * f.phi_centres).sum())
+    vd = float((b.sum(axis=1) * (f.d_centres - md) ** 2).sum())
+    vp = float((b.sum(axis=0) * (f.phi_centres - mp) ** 2).sum())
+    return md, mp, vd, vp
+
+
+def test_diffuse_spreads_by_the_unknown_rates() -> None:
+    # a point belief at (0, 0) diffused over dt: the variance grows by the process noise plus
+    # (rate dt)^2 per axis (independent: sums of independent Gaussian steps), the mean stays
+    cfg = LaneFilterConfig()
+    f = HistogramLaneFilter(config=cfg)
+    b = np.zeros_like(f.belief)
+    i, j = int(np.argmin(np.abs(f.d_centres))), int(np.argmin(np.abs(f.phi_centres)))
+    b[i, j] = 1.0
+    f.belief = b
+    md0, mp0, _, _ = _moments(f)
+    dt = 0.1
+    f.diffuse(dt)
+    md, mp, vd, vp = _moments(f)
+    want_d = cfg.sigma_d**2 + (cfg.free_rate_d * dt) ** 2
+    want_p = cfg.sigma_phi**2 + (cfg.free_rate_phi * dt) ** 2
+    # sampled, 4-sigma-truncated kernels lose up to ~1 % of the variance; the cell width adds
+    # w^2 / 12 at most (bilinear spreading of a point mass)
+    assert 0.98 * want_d <= vd <= want_d + cfg.delta_d**2 / 6
+    assert 0.98 * want_p <= vp <= want_p + cfg.delta_phi**2 / 6
+    assert abs(md - md0) < 1e-3 and abs(mp - mp0) < 1e-3  # phi = 0: no drift of d
+    with pytest.raises(ValueError, match="dt"):
+        f.diffuse(float("nan"))
+
+
+def test_plain_video_follows_a_weaving_robot() -> None:
+    # without motion input the belief must not lock: fed the segments of a weaving robot
+    # frame by frame, the estimate tracks the true pose (the no-diffusion filter would not)
+    g = LaneGeometry()
+    f = HistogramLaneFilter(g)
+    errs = []
+    for k in range(120):
+        t = k * 0.05
+        d, phi = 0.05 * np.sin(2 * np.pi * t / 2.5), 0.3 * np.sin(2 * np.pi * t / 1.9 + 1.0)
+        if k:
+            f.diffuse(0.05)
+        f.update(_segments_of_straight_lane(d, phi, g))
+        e = f.estimate()
+        errs.append((abs(e.d - d), abs(e.phi - phi)))
+    err = np.array(errs[10:])
+    assert np.percentile(err[:, 0], 95) < 0.015 and np.percentile(err[:, 1], 95) < 0.08
+
+
+def test_geometry_files(tmp_path) -> None:
+    j = tmp_path / "g.json"
+    j.write_text('{"lane_width": 0.22, "yellow_width": 0.026, "corner_radius": 0.2925}')
+    g = LaneGeometry.load(j)
+    off = 0.013 + 0.11  # half the yellow line plus half the lane
+    np.testing.assert_allclose(sorted(g.curvatures),
+                               [-1 / (0.2925 - off), -1 / (0.2925 + off), 0.0,
+                                1 / (0.2925 + off), 1 / (0.2925 - off)])
+    t = tmp_path / "g.toml"
+    t.write_text("lane_width = 0.2\ncurvatures = [0.0, 2.5]\n")
+    assert LaneGeometry.load(t).curvatures == (0.0, 2.5)
+    t.write_text("lane_widht = 0.2\n")
+    with pytest.raises(ValueError, match="lane_widht"):
+        LaneGeometry.load(t)
+    t.write_text("lane_width = [\n")
+    with pytest.raises(ValueError, match="TOML"):
+        LaneGeometry.load(t)
+    # the paper's loop, given by its corner radius, is the default set of curvatures
+    np.testing.assert_allclose(
+        sorted(LaneGeometry.from_dict({"corner_radius": 0.30}).curvatures),
+        sorted(LaneGeometry().curvatures), atol=0.01)

@@ -16,6 +16,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--calibration", help="Duckietown calibration directory (camera_intrinsic/, "
                    "camera_extrinsic/); default: the simulator's camera")
     p.add_argument("--robot", help="robot name of the calibration files")
+    p.add_argument("--geometry", help="lane geometry file (.json or .toml: lane_width, "
+                   "white_width, yellow_width, dash_on, dash_off, curvatures or corner_radius); "
+                   "default: Duckietown's paint on the paper's loop")
+    p.add_argument("--fps", type=float, default=0.0,
+                   help="frame rate of the video (default: the file's, else 30)")
     p.add_argument("--out", help="CSV file for frame, t, d, phi, confidence, known")
     p.add_argument("--show", action="store_true", help="show an overlay window")
     p.add_argument("--overlay", help="write the overlay to this video (.avi/.mp4) or, for a "
@@ -30,20 +35,22 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from fepilot.perception.estimator import LanePoseEstimator
+    from fepilot.perception.votes import LaneGeometry
     from fepilot.perception.overlay import draw_overlay
     from fepilot.rover.camera import CameraCalibration
 
     cal = (CameraCalibration.load(args.calibration, args.robot) if args.calibration
            else CameraCalibration.default())
+    geometry = LaneGeometry.load(args.geometry) if args.geometry else None
     source: int | str = int(args.video) if str(args.video).isdigit() else str(args.video)
     if isinstance(source, str) and not Path(source).exists():
         raise FileNotFoundError(f"video {source} does not exist")
     cap = cv2.VideoCapture(source)
     if not cap.isOpened():
         raise ValueError(f"cannot open video {args.video!r}")
-    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+    fps = args.fps if args.fps > 0 else (cap.get(cv2.CAP_PROP_FPS) or 30.0)
     fps = fps if 0 < fps < 1000 else 30.0
-    est = LanePoseEstimator(cal)
+    est = LanePoseEstimator(cal, geometry)
     out_f = open(args.out, "w", newline="") if args.out else None
     writer = csv.writer(out_f) if out_f else None
     if writer:
@@ -58,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
             if not ok or raw is None:
                 break
             frame = np.ascontiguousarray(raw, dtype=np.uint8)
-            e = est.process(frame)
+            e = est.process(frame, 1.0 / fps)  # a plain video: the motion is unknown
             if writer and out_f:
                 writer.writerow([n, f"{n / fps:.4f}", f"{e.d:.5f}", f"{e.phi:.5f}",
                                  f"{e.confidence:.4f}", int(e.known)])

@@ -157,17 +157,20 @@ class LanePoseEstimator:
         ----------
         frame : array (H, W, 3) uint8, BGR
         dt, v, omega : float, optional
-            Time since the previous frame (s) and the command held over it (m/s, rad/s); when
-            given, the belief is first moved by the motion model (``predict``).
+            Time since the previous frame (s) and the command held over it (m/s, rad/s). With
+            ``v`` and ``omega`` the belief is first moved by the motion model (``predict``);
+            without them (a plain video) it diffuses over ``dt`` (``diffuse``; default dt: the
+            filter's ``frame_dt``), so that it follows a robot whose motion is unknown.
         """
         if not (isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3
                 and frame.shape[2] == 3 and frame.shape[0] >= 8 and frame.shape[1] >= 8):
             raise ValueError("frame must be an (H, W, 3) uint8 BGR image")
-        if dt is not None:
-            vv = 0.0 if v is None else float(v)
-            ww = 0.0 if omega is None else float(omega)
-            if math.isfinite(vv) and math.isfinite(ww) and math.isfinite(dt) and dt >= 0:
-                self.filter.predict(float(dt), vv, ww)
+        step = self.filter.config.frame_dt if dt is None else float(dt)
+        if self.filter.informed and math.isfinite(step) and step >= 0:
+            if v is not None and omega is not None and math.isfinite(v) and math.isfinite(omega):
+                self.filter.predict(step, float(v), float(omega))
+            else:  # motion unknown (or not finite): diffuse
+                self.filter.diffuse(step)
         self._prepare(frame.shape[1], frame.shape[0])
         small = self._detector.shrink(frame)
         self.segments = self._detector.detect(small)

@@ -90,6 +90,13 @@ class LaneFilterConfig:
     shape_prune, shape_coarse : float, int
         Shape hypotheses scored per frame: those with prob >= prune x max, all pure pieces,
         and every coarse-th change point leaving the current piece.
+    free_speed : float
+        Speed assumed when the motion is unknown (``diffuse``), m/s.
+    free_rate_d, free_rate_phi : float
+        Standard deviation of the lateral and heading rates when the motion is unknown,
+        m/s and rad/s: the belief spreads by ``rate x dt`` per frame.
+    frame_dt : float
+        Frame period assumed when ``process`` is given no time step at all, s.
     """
 
     d_range: tuple[float, float] = (-0.25, 0.35)
@@ -114,6 +121,10 @@ class LaneFilterConfig:
     shape_floor: float = 0.02
     shape_prune: float = 1e-3
     shape_coarse: int = 3
+    free_speed: float = 0.2
+    free_rate_d: float = 0.1
+    free_rate_phi: float = 1.5
+    frame_dt: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("d_range", "phi_range"):
@@ -121,12 +132,13 @@ class LaneFilterConfig:
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                 raise ValueError(f"LaneFilterConfig.{name} must be (lo, hi) with lo < hi")
         for name in ("delta_d", "delta_phi", "range_max", "max_segment_heading", "min_votes",
-                     "change_step", "range_scale", "shape_floor"):
+                     "change_step", "range_scale", "shape_floor", "frame_dt"):
             v = getattr(self, name)
             if not (not math.isnan(v) and v > 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be positive, got {v!r}")
         for name in ("sigma_d", "sigma_phi", "vote_floor", "change_max", "change_rate",
-                     "shape_blur", "shape_gain", "shape_prune"):
+                     "shape_blur", "shape_gain", "shape_prune", "free_speed", "free_rate_d",
+                     "free_rate_phi"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be >= 0, got {v!r}")
@@ -222,22 +234,43 @@ class HistogramLaneFilter:
         """
         if not all(math.isfinite(a) for a in (dt, v, omega)) or dt < 0:
             raise ValueError("predict: dt, v and omega must be finite, dt >= 0")
-        c = self.config
         phi_mode = self.estimate().phi
-        # pull form of the unicycle move: the mass now at (d, phi) came from (d - v sin(phi0)
-        # dt, phi0) with phi0 = phi - (omega - v kappa) dt (bilinear, no mass enters from
-        # outside the grid)
-        dphi = (omega - v * self.curvature) * dt  # heading change relative to the lane
+        self._move(dt, v, (omega - v * self.curvature) * dt, self._k_noise)
+        self.shapes.predict(v * math.cos(phi_mode) * dt)  # progress along the lane
+
+    def diffuse(self, dt: float) -> None:
+        """Move the belief over ``dt`` when the motion is unknown (a plain video).
+
+        The robot is assumed to follow the road at ``free_speed`` with unknown steering: the
+        heading relative to the lane keeps its mean, d drifts by free_speed sin(phi) dt, and
+        the belief spreads by ``free_rate_d dt`` and ``free_rate_phi dt`` on top of the
+        process noise (a random walk of the rates, so a weaving robot stays inside it).
+        """
+        if not math.isfinite(dt) or dt < 0:
+            raise ValueError("diffuse: dt must be finite and >= 0")
+        c = self.config
+        sd = math.hypot(c.sigma_d, c.free_rate_d * dt) / c.delta_d
+        sp = math.hypot(c.sigma_phi, c.free_rate_phi * dt) / c.delta_phi
+        kernels = (_gauss_kernel(max(sp, 1e-3)), _gauss_kernel(max(sd, 1e-3)))
+        phi_mode = self.estimate().phi
+        self._move(dt, c.free_speed, 0.0, kernels)
+        self.shapes.predict(c.free_speed * math.cos(phi_mode) * dt)
+
+    def _move(self, dt: float, v: float, dphi: float,
+              kernels: tuple[FloatArray, FloatArray]) -> None:
+        """Pull form of the unicycle move plus a Gaussian blur (process noise): the mass now
+        at (d, phi) came from (d - v sin(phi0) dt, phi0) with phi0 = phi - dphi (bilinear, no
+        mass enters from outside the grid)."""
+        c = self.config
         phi0 = self.phi_centres - dphi
         col = (self._cols - dphi / c.delta_phi).astype(np.float32)
         row = (self._rows - (v * dt / c.delta_d) * np.sin(phi0)).astype(np.float32)
         moved = cv2.remap(self.belief, col, row, cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0,))
         self.belief = np.asarray(moved, dtype=np.float64)
-        if c.sigma_d > 0 or c.sigma_phi > 0:
-            self.belief = _blur(self.belief, *self._k_noise, cv2.BORDER_CONSTANT)
+        if c.sigma_d > 0 or c.sigma_phi > 0 or kernels is not self._k_noise:
+            self.belief = _blur(self.belief, *kernels, cv2.BORDER_CONSTANT)
         self._normalize()
-        self.shapes.predict(v * math.cos(phi_mode) * dt)  # progress along the lane
 
     def _splat(self, d: FloatArray, phi: FloatArray, w: FloatArray) -> FloatArray:
         """Bilinear accumulation of weights at (d, phi) (K, N) into grids (K, n_d, n_phi)."""

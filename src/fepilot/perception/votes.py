@@ -11,8 +11,11 @@ relative to the tangent of the piece *at the robot*, which is what the ground tr
 
 from __future__ import annotations
 
+import json
 import math
+import tomllib
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -70,9 +73,45 @@ class LaneGeometry:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LaneGeometry:
-        """Build from a mapping; an unknown key is an error that names it."""
+        """Build from a mapping; an unknown key is an error that names it.
+
+        Instead of ``curvatures`` the mapping may give ``corner_radius``: the radius of the
+        road's centre line (the yellow line) in its quarter-circle corners, m (Duckietown
+        tiles: 0.2925). The right lane's centre then turns on radii R +- (yellow_width / 2 +
+        lane_width / 2) (outer and inner lane), both directions, plus straights.
+        """
+        data = dict(data)
+        radius = data.pop("corner_radius", None)
+        if radius is not None:
+            if "curvatures" in data:
+                raise ValueError("LaneGeometry: give curvatures or corner_radius, not both")
+            base: LaneGeometry = from_dict(cls, data)
+            off = 0.5 * base.yellow_width + 0.5 * base.lane_width  # lane centre from road centre
+            r = float(radius)
+            if not (math.isfinite(r) and r > off):
+                raise ValueError(f"LaneGeometry.corner_radius must exceed {off:.3f} m "
+                                 f"(half the lane plus half the yellow line), got {radius!r}")
+            k_out, k_in = 1.0 / (r + off), 1.0 / (r - off)
+            data["curvatures"] = (-k_in, -k_out, 0.0, k_out, k_in)
         out: LaneGeometry = from_dict(cls, data)
         return out
+
+    @classmethod
+    def load(cls, path: str | Path) -> LaneGeometry:
+        """Read a lane geometry from a JSON (``.json``) or TOML file (keys as ``from_dict``)."""
+        p = Path(path)
+        text = p.read_text(encoding="utf-8")
+        try:
+            data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"{p}: not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}"
+                             f": {exc}") from exc
+        if not isinstance(data, dict):
+            raise ValueError(f"{p}: expected a mapping of lane geometry keys")
+        try:
+            return cls.from_dict(data)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{p}: {exc}") from exc
 
     def transition_types(self) -> tuple[FloatArray, FloatArray]:
         """Curvature before and after each possible change point, (T,) each.
