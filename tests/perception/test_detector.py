@@ -2,10 +2,11 @@
 
 import cv2
 import numpy as np
+import pytest
 
 from fepilot.perception.detector import WHITE, Segments
 from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.sim.camera import Camera
+from fepilot.sim.camera import Camera, Effects
 from fepilot.sim.track import Track
 
 
@@ -49,3 +50,36 @@ def test_projection_table_matches_the_calibration() -> None:
     rel = gp - gm
     left = tg[:, 0] * rel[:, 1] - tg[:, 1] * rel[:, 0] > 0
     np.testing.assert_array_equal(ground.paint_left, left)
+
+
+def _paint_masks(cam: Camera, tr: Track, pose: tuple[float, float, float],
+                 est: LanePoseEstimator) -> tuple[np.ndarray, np.ndarray]:
+    """Where white and yellow paint truly are in the processing band: the clean render's
+    pixels close to the two paint colours of the appearance (independent of the detector)."""
+    clean = Camera(cam.calibration, cam.appearance, Effects.none()).render(tr, *pose)
+    small = est._detector.shrink(clean).astype(np.int64)
+    app = cam.appearance
+    near = [np.abs(small - np.array(c)).max(axis=2) < 40 for c in (app.white, app.yellow)]
+    roi = est._detector._roi8 > 0
+    return near[0] & roi, near[1] & roi
+
+
+@pytest.mark.parametrize("gains", [(1.0, 1.0, 1.0), (1.35, 1.0, 0.7), (0.7, 0.95, 1.35),
+                                   (0.45, 0.45, 0.45), (0.6, 0.5, 0.4)])
+def test_masks_follow_colour_casts_and_exposure(gains: tuple[float, float, float]) -> None:
+    # a white-balance cast or a dark exposure applied to the frame must not change what is
+    # paint: the masks stay close to the true paint (IoU), white and yellow stay apart
+    tr = Track.loop()
+    cam = Camera()
+    pose = tr.pose_at(0.5, 0.02, 0.1)
+    est = LanePoseEstimator(cam.calibration)
+    est.process(np.zeros((480, 640, 3), np.uint8))
+    true_w, true_y = _paint_masks(cam, tr, pose, est)
+    frame = Camera(cam.calibration, cam.appearance, Effects.none()).render(tr, *pose)
+    cast = np.clip(frame.astype(np.float64) * np.array(gains), 0, 255).astype(np.uint8)
+    est.process(cast)
+    m = est.masks
+    for mask, truth in ((m["white"] > 0, true_w), (m["yellow"] > 0, true_y)):
+        iou = (mask & truth).sum() / max((mask | truth).sum(), 1)
+        assert iou > 0.6, (gains, iou)
+    assert (m["white"] > 0)[true_y].mean() <= 0.2  # yellow paint is not taken for white

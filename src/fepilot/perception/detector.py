@@ -1,9 +1,13 @@
 """White and yellow line segments in a camera frame (Duckietown's line detector, restated).
 
-A frame is shrunk to the processing size (160 x 120 by default, as Duckietown does), converted
-to HSV and thresholded for white (low saturation, bright) and yellow (yellow hue, saturated,
-bright). Brightness thresholds are relative to the median brightness of the floor region, so
-that the detector follows lighting changes. Canny edges that lie within a dilated colour mask
+A frame is shrunk to the processing size (160 x 120 by default, as Duckietown does), its colours
+are normalized to the frame (in the spirit of Duckietown's anti-instagram: the road, the bulk
+of the floor region, is taken as the neutral reference, so each channel is scaled to make its
+median grey; this removes white-balance casts), then converted to HSV and thresholded for
+white (low saturation, bright) and yellow (yellow hue, saturated, bright). Brightness
+thresholds are relative to the floor's median brightness and to the spread between it and
+the brightest paint (a high percentile), and the edge thresholds scale with that contrast,
+so that the detector follows exposure and contrast rather than fixed grey levels. Canny edges that lie within a dilated colour mask
 are grouped into line segments by the probabilistic Hough transform. For every segment the
 detector also records on which side of it the paint lies (``side``), which tells the lane
 filter whether the segment is the left or the right edge of its line.
@@ -48,6 +52,19 @@ class DetectorConfig:
         ``cv2.HoughLinesP`` accumulator threshold, minimal segment length and maximal gap (px).
     side_offset : float
         Distance (processing px) at which the paint is looked for on each side of a segment.
+    white_balance : bool
+        Scale the channels so that the floor region's median colour is grey (per frame).
+    max_wb_gain : float
+        Limit of that per-channel gain (and of its inverse).
+    contrast_share : float
+        White (yellow: 0.6 x) paint is at least this share of the way from the floor's median
+        brightness to the bright reference (``bright_percentile`` of the floor region); the
+        fixed ``*_v_above`` margins are the lower limits.
+    bright_percentile : float
+        Percentile of the floor region's brightness taken as the bright reference.
+    canny_reference : float
+        Floor-to-bright contrast (grey levels) at which the ``canny`` thresholds apply as
+        given; they scale with the frame's contrast (within 0.35..1.5 x).
     """
 
     proc_width: int = 160
@@ -63,6 +80,11 @@ class DetectorConfig:
     hough_min_length: int = 3
     hough_max_gap: int = 1
     side_offset: float = 1.5
+    white_balance: bool = True
+    max_wb_gain: float = 1.8
+    contrast_share: float = 0.35
+    bright_percentile: float = 99.0
+    canny_reference: float = 150.0
 
     def __post_init__(self) -> None:
         if not (16 <= self.proc_width <= 4096 and 16 <= self.proc_height <= 4096):
@@ -77,6 +99,10 @@ class DetectorConfig:
                 raise ValueError(f"DetectorConfig.{name} must be >= 1")
         if self.hough_max_gap < 0 or self.side_offset <= 0:
             raise ValueError("DetectorConfig: hough_max_gap >= 0 and side_offset > 0 required")
+        if not (self.max_wb_gain >= 1 and 0 <= self.contrast_share < 1
+                and 50 <= self.bright_percentile <= 100 and self.canny_reference > 0):
+            raise ValueError("DetectorConfig: max_wb_gain >= 1, contrast_share in [0, 1), "
+                             "bright_percentile in [50, 100], canny_reference > 0 required")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DetectorConfig:
@@ -175,17 +201,23 @@ class LineDetector:
         if small.shape[:2] != self._roi8.shape:
             raise ValueError(f"detect: expected a {self._roi8.shape[1]}x{self._roi8.shape[0]} "
                              f"band, got {small.shape[1]}x{small.shape[0]}")
+        if c.white_balance:
+            small = self._balance(small)
         hsv = np.asarray(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), np.uint8)
-        v_floor = self._floor_brightness(hsv)
-        lo_w = np.array([0, 0, min(v_floor + c.white_v_above, 254)], np.float64)
-        lo_y = np.array([c.yellow_h[0], c.yellow_s_min, min(v_floor + c.yellow_v_above, 254)],
-                        np.float64)
+        v_floor, v_bright = self._floor_brightness(hsv)
+        spread = max(v_bright - v_floor, 0.0)
+        lo_w = np.array([0, 0, min(v_floor + max(c.white_v_above, c.contrast_share * spread),
+                                   254)], np.float64)
+        lo_y = np.array([c.yellow_h[0], c.yellow_s_min,
+                         min(v_floor + max(c.yellow_v_above, 0.6 * c.contrast_share * spread),
+                             254)], np.float64)
         masks = np.empty((2, *self._roi8.shape), np.uint8)  # white, yellow
         white, yellow = masks[WHITE], masks[YELLOW]
         cv2.bitwise_and(cv2.inRange(hsv, lo_w, self._hi_w), self._roi8, dst=white)
         cv2.bitwise_and(cv2.inRange(hsv, lo_y, self._hi_y), self._roi8, dst=yellow)
-        edges = np.asarray(cv2.Canny(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), c.canny[0],
-                                     c.canny[1]), np.uint8)
+        scale = min(max(spread / c.canny_reference, 0.35), 1.5)  # edges follow the contrast
+        edges = np.asarray(cv2.Canny(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY),
+                                     c.canny[0] * scale, c.canny[1] * scale), np.uint8)
         self.masks = {"white": white, "yellow": yellow, "edges": edges}
         pts_l, col_l = [], []
         for code in (WHITE, YELLOW):
@@ -203,13 +235,24 @@ class LineDetector:
         points[..., 1] += self.row0  # band -> full processing image
         return Segments(points, color, side)
 
-    def _floor_brightness(self, hsv: NDArray[np.uint8]) -> float:
-        """Median brightness (V) of the floor region: the midpoint of its V histogram."""
+    def _balance(self, small: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Grey-world white balance on the floor region: each channel scaled so that its
+        median over the region equals the mean of the three medians (gains limited)."""
+        med = np.array([_hist_percentile(cv2.calcHist([small], [ch], self._roi8, [256],
+                                                      [0, 256]).ravel(), 50.0)
+                        for ch in range(3)])
+        if med.min() < 4.0:  # a black frame: nothing to balance
+            return small
+        gain = np.clip(med.mean() / med, 1.0 / self.config.max_wb_gain, self.config.max_wb_gain)
+        if np.abs(gain - 1.0).max() < 0.02:
+            return small
+        return np.asarray(cv2.transform(small, np.diag(gain)), np.uint8)
+
+    def _floor_brightness(self, hsv: NDArray[np.uint8]) -> tuple[float, float]:
+        """Median brightness (V) of the floor region and its ``bright_percentile``."""
         hist = cv2.calcHist([hsv], [2], self._roi8, [256], [0, 256]).ravel()
-        total = float(hist.sum())
-        if total <= 0:
-            return 0.0
-        return float(np.searchsorted(np.cumsum(hist), 0.5 * total))
+        return (_hist_percentile(hist, 50.0),
+                _hist_percentile(hist, self.config.bright_percentile))
 
     def _paint_side(self, pts: NDArray[np.float64], color: NDArray[np.int64],
                     masks: NDArray[np.uint8]) -> NDArray[np.float64]:
@@ -227,3 +270,11 @@ class LineDetector:
                     np.clip(q[:, 0], 0, w - 1)] > 0
         n = len(mid)
         return hit[:n].astype(np.float64) - hit[n:]  # +1, -1 or 0 (ambiguous)
+
+
+def _hist_percentile(hist: NDArray[np.float32], q: float) -> float:
+    """The q-th percentile of the values counted by a 256-bin histogram (0 if empty)."""
+    total = float(hist.sum())
+    if total <= 0:
+        return 0.0
+    return float(min(np.searchsorted(np.cumsum(hist), q / 100.0 * total), 255))
