@@ -35,8 +35,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from fepilot.perception.estimator import LanePoseEstimator
-    from fepilot.perception.votes import LaneGeometry
     from fepilot.perception.overlay import draw_overlay
+    from fepilot.perception.votes import LaneGeometry
     from fepilot.rover.camera import CameraCalibration
 
     cal = (CameraCalibration.load(args.calibration, args.robot) if args.calibration
