@@ -9,8 +9,9 @@ thresholds are relative to the floor's median brightness and to the spread betwe
 the brightest paint (a high percentile), and the edge thresholds scale with that contrast,
 so that the detector follows exposure and contrast rather than fixed grey levels. Canny edges
 that lie within a dilated colour mask are grouped into line segments by the probabilistic
-Hough transform. For every segment the detector also records on which side of it the paint lies (``side``), which tells the lane
-filter whether the segment is the left or the right edge of its line.
+Hough transform. For every segment the detector also records on which side of it the paint
+lies (``side``), which tells the lane filter whether the segment is the left or the right edge
+of its line.
 """
 
 from __future__ import annotations
