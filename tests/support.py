@@ -1,22 +1,13 @@
-"""Test support: where ``shared/`` lives, polling with a deadline, a loopback TCP client."""
+"""Test support: the repository root, polling with a deadline, a loopback TCP client."""
 
 from __future__ import annotations
 
-import os
 import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def shared_dir() -> Path:
-    """``$FEPILOT_SHARED``, else ``../shared`` beside the repository, else ``/work/shared``."""
-    for candidate in (os.environ.get("FEPILOT_SHARED"), REPO.parent / "shared", "/work/shared"):
-        if candidate and Path(candidate).is_dir():
-            return Path(candidate)
-    raise FileNotFoundError("shared/ (hand photos, duckietown_msgs) not found beside the repo")
 
 
 def wait_until(cond: Callable[[], bool], timeout: float = 5.0) -> bool:
