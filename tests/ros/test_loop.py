@@ -38,6 +38,8 @@ def test_topics_follow_the_duckietown_names() -> None:
     assert c.car_cmd_topic == "/duckie7/joy_mapper_node/car_cmd"
     assert c.led_topic == "/duckie7/led_emitter_node/led_pattern"
     assert c.gesture_topic == "/gesture_command"
+    assert c.camera_topic == "/duckie7/camera_node/image/compressed"
+    assert c.perception == "lane-filter"
 
 
 @pytest.mark.parametrize(
@@ -50,6 +52,7 @@ def test_topics_follow_the_duckietown_names() -> None:
         ({"robot": "bot", "safe_mode": "panic"}, "safe_mode"),
         ({"robot": "bot", "shutdown_stops": 0}, "shutdown_stops"),
         ({"robot": "bot", "gesture_topic": "no spaces"}, "gesture_topic"),
+        ({"robot": "bot", "perception": "lidar"}, "perception"),
     ],
 )
 def test_config_rejects_bad_values(kwargs: dict[str, object], match: str) -> None:
@@ -124,6 +127,22 @@ def test_nan_pose_never_reaches_the_controller(ctrl: Controller) -> None:
     s = loop.step(now=0.9)
     assert (s.v, s.omega, s.reason) == (0.0, 0.0, "stale_pose")
     assert loop.poses_rejected == 9 and loop.poses_accepted == 1
+
+
+def test_unknown_pose_stops_at_once_until_a_pose_is_accepted(ctrl: Controller) -> None:
+    loop = _loop(ctrl, pose_timeout_s=0.5)
+    loop.on_gesture("F", now=0.0)
+    loop.on_lane_pose(0.01, 0.0, now=0.0)
+    assert loop.step(now=0.05).moving
+    loop.on_pose_unknown(now=0.1)
+    s = loop.step(now=0.15)  # well within the pose timeout
+    assert (s.v, s.omega, s.reason, s.pose) == (0.0, 0.0, "unknown_pose", None)
+    assert not loop.on_lane_pose(float("nan"), 0.0, now=0.2)  # a rejected pose does not resume
+    assert loop.step(now=0.25).reason == "unknown_pose"
+    assert loop.on_lane_pose(0.02, 0.0, now=0.3)
+    s = loop.step(now=0.35)
+    assert s.moving and s.reason == "control" and s.pose == (0.02, 0.0)
+    assert loop.poses_unknown == 1
 
 
 @settings(max_examples=150, deadline=None)

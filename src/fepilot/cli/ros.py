@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fepilot.ros.calibration import CALIBRATION_ENV, DEFAULT_CALIBRATION_DIR
 from fepilot.rover.params import preset_names
 
 
@@ -17,7 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
         "the integrated policy's command on /NAME/joy_mapper_node/car_cmd at the control rate "
         "and the barrier on /NAME/led_emitter_node/led_pattern. Needs rospy (Debian's "
         "python3-rospy or a ROS Noetic setup) and a running ROS master (ROS_MASTER_URI). "
-        "SIGINT/SIGTERM publish zero velocity several times, then exit.",
+        "SIGINT/SIGTERM publish zero velocity several times, then exit. With --perception vision "
+        "the node estimates the lane pose itself from /NAME/camera_node/image/compressed "
+        "(no Duckietown lane filter needed) and publishes it on ~lane_pose.",
     )
     p.add_argument("--robot", required=True, metavar="NAME",
                    help="the Duckiebot's name (ROS namespace of its nodes)")
@@ -51,6 +54,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop by itself after S seconds (default: run until SIGINT)")
     p.add_argument("--seed", type=int, default=None, help="seed of the random sampler")
+    p.add_argument("--perception", choices=("lane-filter", "vision"), default="lane-filter",
+                   help="where the lane pose comes from: lane-filter (default: Duckietown's "
+                   "/NAME/lane_filter_node/lane_pose) or vision (fepilot's estimator on "
+                   "/NAME/camera_node/image/compressed)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="DIR",
+                   help="--perception vision: Duckietown calibration directory "
+                   "(camera_intrinsic/NAME.yaml, camera_extrinsic/NAME.yaml, else default.yaml "
+                   f"in each); default ${CALIBRATION_ENV}, else {DEFAULT_CALIBRATION_DIR}")
+    p.add_argument("--debug-image", action="store_true",
+                   help="--perception vision: publish the detected segments and the estimate "
+                   "over the frame on ~debug/image/compressed (JPEG)")
     p.set_defaults(func=run)
 
 
@@ -63,14 +77,17 @@ def run(args: argparse.Namespace) -> int:
 
     config = NodeConfig(robot=args.robot, pose_timeout_s=args.pose_timeout,
                         gesture_timeout_s=args.gesture_timeout, safe_mode=args.safe_mode,
-                        gesture_topic=args.gesture_topic)
+                        gesture_topic=args.gesture_topic, perception=args.perception)
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
+    if args.perception != "vision" and (args.calibration is not None or args.debug_image):
+        raise ValueError("--calibration and --debug-image apply only to --perception vision")
     controller = Controller.from_preset(args.preset, seed=args.seed,
                                         **parse_overrides(args.set))
     options = NodeOptions(link_host=args.link_host, link_port=args.link_port,
                           link_token=args.link_token, mcap_path=args.mcap, out_dir=args.out,
-                          seed=args.seed, duration_s=args.duration)
+                          seed=args.seed, duration_s=args.duration,
+                          calibration_dir=args.calibration, debug_image=args.debug_image)
     try:
         return run_node(config, controller, options)
     except RosUnavailableError as exc:

@@ -7,6 +7,8 @@ what the robot does lives here and is tested without ROS:
   |phi| <= ``phi_limit_rad``); a NaN or absurd pose never reaches the controller, it counts as
   no pose;
 - no accepted pose for longer than ``pose_timeout_s`` (default 0.5 s) -> (0, 0);
+- a pose source that reports "unknown" (the camera estimator's weak evidence,
+  :meth:`DriveLoop.on_pose_unknown`) -> (0, 0) at once, until the next accepted pose;
 - the preference in force comes from a :class:`~fepilot.link.inbox.PreferenceInbox` fed by the
   gesture topic and, optionally, the TCP link (silence longer than its timeout -> safe mode);
   an unknown gesture string is treated as Stop, as in the authors' node;
@@ -31,7 +33,12 @@ from fepilot.recording.mcap import McapLog
 from fepilot.rover.controller import Controller, RoverPolicy
 from fepilot.rover.preferences import Preference
 
-__all__ = ["CSV_EXTRA_COLUMNS", "LED_BARRIER", "LED_NORMAL", "DriveLoop", "NodeConfig", "Step"]
+__all__ = ["CSV_EXTRA_COLUMNS", "LED_BARRIER", "LED_NORMAL", "PERCEPTIONS", "DriveLoop",
+           "NodeConfig", "Step"]
+
+#: Where the node's lane pose comes from: Duckietown's lane filter, or fepilot's own estimator
+#: on the camera's images.
+PERCEPTIONS: tuple[str, ...] = ("lane-filter", "vision")
 
 #: Columns the node's CSV log has beyond :data:`fepilot.recording.csvlog.COLUMNS`.
 CSV_EXTRA_COLUMNS: tuple[str, ...] = ("pose_age_s",)
@@ -67,6 +74,9 @@ class NodeConfig:
     d_limit_m, phi_limit_rad : float
         Lane poses beyond these magnitudes (m, rad) are rejected as implausible (Duckietown's
         lane filter reports d within about [-0.15, 0.3] m and phi within [-1.5, 1.5] rad).
+    perception : str
+        ``"lane-filter"`` (subscribe to Duckietown's lane pose) or ``"vision"`` (estimate it from
+        the camera's images, :mod:`fepilot.ros.vision`).
     """
 
     robot: str
@@ -79,6 +89,7 @@ class NodeConfig:
     node_name: str = "fepilot_controller"
     d_limit_m: float = 0.5
     phi_limit_rad: float = math.pi
+    perception: str = "lane-filter"
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.robot):
@@ -98,11 +109,18 @@ class NodeConfig:
             raise ValueError(f"gesture_topic {self.gesture_topic!r} is not a valid ROS topic")
         if not _NAME.match(self.node_name):
             raise ValueError(f"node_name {self.node_name!r} is not a valid ROS name")
+        if self.perception not in PERCEPTIONS:
+            raise ValueError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
 
     @property
     def lane_pose_topic(self) -> str:
         """``/NAME/lane_filter_node/lane_pose`` (duckietown_msgs/LanePose)."""
         return f"/{self.robot}/lane_filter_node/lane_pose"
+
+    @property
+    def camera_topic(self) -> str:
+        """``/NAME/camera_node/image/compressed`` (sensor_msgs/CompressedImage, JPEG)."""
+        return f"/{self.robot}/camera_node/image/compressed"
 
     @property
     def car_cmd_topic(self) -> str:
@@ -120,8 +138,9 @@ class Step:
     """What one control step decided.
 
     ``reason`` is ``"control"`` (the policy chose), ``"stop"`` (Stop preference), ``"no_pose"``
-    (no finite pose yet), ``"stale_pose"`` (older than the timeout), ``"invalid"`` (the
-    controller failed or gave a non-finite command) or ``"shutdown"``.
+    (no finite pose yet), ``"stale_pose"`` (older than the timeout), ``"unknown_pose"`` (the
+    pose source said it does not know), ``"invalid"`` (the controller failed or gave a
+    non-finite command) or ``"shutdown"``.
     """
 
     t: float
@@ -188,6 +207,7 @@ class DriveLoop:
         self._lock = threading.Lock()
         self._pose: tuple[float, float] | None = None
         self._t_pose: float | None = None
+        self._unknown = False
         self._t0 = self._clock()
         self._wall0 = time.time()
         self._steps = 0
@@ -196,6 +216,7 @@ class DriveLoop:
         self._last_pref: Preference | None = None
         self.poses_accepted = 0
         self.poses_rejected = 0
+        self.poses_unknown = 0
         self.gestures_unknown = 0
 
     # -- inputs --------------------------------------------------------------------------
@@ -215,6 +236,7 @@ class DriveLoop:
             if ok:
                 self._pose = (float(d), float(phi))
                 self._t_pose = t
+                self._unknown = False
                 self.poses_accepted += 1
             else:
                 self.poses_rejected += 1
@@ -224,6 +246,16 @@ class DriveLoop:
                 self.mcap.log(self._log_t(t), f"invalid lane pose ignored: d={d}, phi={phi}",
                               level="warning")
         return ok
+
+    def on_pose_unknown(self, now: float | None = None) -> None:
+        """The pose source reports that it does not know the pose (e.g. the camera estimator's
+        evidence is too weak): zero commands from the next step until a pose is accepted."""
+        t = self._now(now)
+        with self._lock:
+            self._unknown = True
+            self.poses_unknown += 1
+        if self.mcap is not None:
+            self.mcap.lane_pose(self._log_t(t), math.nan, math.nan)
 
     def on_gesture(self, text: str, now: float | None = None, source: str = "ros") -> Preference:
         """A gesture string arrived (``"F"``, ``"L"``, ``"R"``, ``"S"``, ``""`` = none, ...).
@@ -250,7 +282,7 @@ class DriveLoop:
         t = self._now(now)
         pref = self.inbox.current(t)
         with self._lock:
-            pose, t_pose = self._pose, self._t_pose
+            pose, t_pose, unknown = self._pose, self._t_pose, self._unknown
             k = self._steps
             self._steps += 1
         age = None if t_pose is None else t - t_pose
@@ -259,6 +291,8 @@ class DriveLoop:
         barrier = False
         if pose is None:
             reason = "no_pose"
+        elif unknown:
+            reason = "unknown_pose"
         elif age is not None and age > self.config.pose_timeout_s:
             reason = "stale_pose"
         else:
@@ -273,7 +307,7 @@ class DriveLoop:
             if not (math.isfinite(v) and math.isfinite(omega)):
                 v = omega = 0.0
                 reason = "invalid"
-        used = None if reason in ("no_pose", "stale_pose") else pose
+        used = None if reason in ("no_pose", "stale_pose", "unknown_pose") else pose
         result = Step(t - self._t0, k, float(v), float(omega), pref, bool(barrier), reason,
                       used, age, policy)
         self._record(t, result)

@@ -6,6 +6,12 @@ It subscribes to ``/NAME/lane_filter_node/lane_pose`` (duckietown_msgs/LanePose)
 ``/NAME/led_emitter_node/led_pattern`` (red while the barrier is active, as in the authors' node),
 and optionally runs the TCP link server of :mod:`fepilot.link.server`. All decisions are made by
 :class:`fepilot.ros.loop.DriveLoop`; this module only converts messages.
+
+With ``perception = "vision"`` the lane pose comes from the camera instead:
+``/NAME/camera_node/image/compressed`` (sensor_msgs/CompressedImage) feeds
+:class:`fepilot.ros.vision.CameraPoseSource` (fepilot's own estimator, on its own thread), whose
+estimates are published on ``~lane_pose`` (duckietown_msgs/LanePose) and, optionally, drawn over
+the frame on ``~debug/image/compressed``.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,12 +31,24 @@ from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
 from fepilot.recording.csvlog import RunLog
 from fepilot.recording.mcap import McapLog
+from fepilot.ros.calibration import calibration_dir, load_calibration
 from fepilot.ros.loop import CSV_EXTRA_COLUMNS, LED_BARRIER, LED_NORMAL, DriveLoop, NodeConfig, Step
-from fepilot.ros.messages import duckietown_msgs
+from fepilot.ros.messages import duckietown_msgs, sensor_msgs
 from fepilot.ros.rosenv import RosUnavailableError, import_ros_module, import_rospy
 from fepilot.rover.controller import Controller
 
-__all__ = ["LED_PATTERNS", "NodeOptions", "run_node"]
+if TYPE_CHECKING:  # imported when needed: OpenCV and the estimator only for "vision"
+    from fepilot.ros.vision import CameraPoseSource, FrameResult
+
+__all__ = ["DEBUG_IMAGE_TOPIC", "LANE_POSE_OUT_TOPIC", "LED_PATTERNS", "NodeOptions", "run_node"]
+
+#: Where ``perception = "vision"`` publishes its estimate (node-private).
+LANE_POSE_OUT_TOPIC = "~lane_pose"
+#: Where it publishes the debug overlay (node-private, JPEG), with ``debug_image``.
+DEBUG_IMAGE_TOPIC = "~debug/image/compressed"
+#: rospy's receive buffer of the camera subscription: larger than a frame, or rospy lets
+#: frames queue up in the socket despite ``queue_size=1``.
+_IMAGE_BUFF_SIZE = 2**24
 
 #: Colours of the five Duckiebot LEDs (front-left, rear-left, top, rear-right, front-right).
 LED_PATTERNS: dict[str, tuple[str, ...]] = {
@@ -61,6 +79,13 @@ class NodeOptions:
         Seed of the sampler's generator (``sampler = "random"``).
     duration_s : float or None
         Stop by itself after this long (s); None runs until SIGINT/SIGTERM.
+    calibration_dir : Path or None
+        ``perception = "vision"``: the Duckietown calibration directory (None:
+        :func:`fepilot.ros.calibration.calibration_dir`, i.e. ``$DUCKIETOWN_CALIBRATION`` or
+        ``/data/config/calibrations``).
+    debug_image : bool
+        ``perception = "vision"``: publish the overlay of segments and estimate on
+        ``~debug/image/compressed``.
     """
 
     link_host: str = "127.0.0.1"
@@ -70,6 +95,8 @@ class NodeOptions:
     out_dir: Path | None = None
     seed: int | None = None
     duration_s: float | None = None
+    calibration_dir: Path | None = None
+    debug_image: bool = False
 
 
 def _say(text: str) -> None:
@@ -88,6 +115,42 @@ def _led_message(msgs: Any, color_rgba: Any, pattern: str, stamp: Any) -> Any:
     return msg
 
 
+def _camera_source(rospy: Any, config: NodeConfig, options: NodeOptions, loop: DriveLoop,
+                   msgs: Any, calibration: Any) -> CameraPoseSource:
+    """The camera subscription, the estimator's thread and the ``~lane_pose`` (and debug image)
+    publishers of ``perception = "vision"``."""
+    from fepilot.perception.estimator import LanePoseEstimator
+    from fepilot.ros.vision import CameraPoseSource
+
+    image_cls = sensor_msgs().CompressedImage
+    pub_pose = rospy.Publisher(LANE_POSE_OUT_TOPIC, msgs.LanePose, queue_size=1)
+    pub_debug = (rospy.Publisher(DEBUG_IMAGE_TOPIC, image_cls, queue_size=1)
+                 if options.debug_image else None)
+
+    def publish_estimate(r: FrameResult) -> None:
+        stamp = rospy.Time.from_sec(r.stamp) if r.stamp > 0 else rospy.Time.now()
+        pose = msgs.LanePose(d=r.d, phi=r.phi, curvature=r.estimate.curvature,
+                             in_lane=r.accepted,
+                             status=msgs.LanePose.NORMAL if r.accepted else msgs.LanePose.ERROR)
+        pose.header.stamp = stamp
+        pub_pose.publish(pose)
+        if pub_debug is not None and r.overlay_jpeg is not None:
+            image = image_cls(format="jpeg", data=r.overlay_jpeg)
+            image.header.stamp = stamp
+            pub_debug.publish(image)
+
+    camera = CameraPoseSource(LanePoseEstimator(calibration), loop, on_result=publish_estimate,
+                              on_warning=lambda text: _say(f"warning: {text}"),
+                              overlay=options.debug_image).start()
+
+    def _on_image(msg: Any) -> None:
+        camera.submit(msg.data, msg.header.stamp.to_sec())
+
+    rospy.Subscriber(config.camera_topic, image_cls, _on_image, queue_size=1,
+                     buff_size=_IMAGE_BUFF_SIZE)
+    return camera
+
+
 def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -> int:
     """Run the node until SIGINT/SIGTERM (or ``options.duration_s``); returns an exit code.
 
@@ -98,7 +161,17 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
     ------
     RosUnavailableError
         If rospy cannot be imported or no ROS master answers.
+    FileNotFoundError, ValueError
+        ``perception = "vision"``: the camera calibration is missing or malformed (checked
+        before anything else).
     """
+    vision = config.perception == "vision"
+    if vision:
+        calibration, files = load_calibration(
+            options.calibration_dir if options.calibration_dir is not None
+            else calibration_dir(), config.robot)
+    elif options.debug_image:
+        raise ValueError("debug_image needs perception 'vision'")
     rospy = import_rospy()
     rosgraph = import_ros_module("rosgraph")
     std_msgs = import_ros_module("std_msgs.msg")
@@ -114,7 +187,7 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
         stop.set()
 
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    mcap = csv = server = None
+    mcap = csv = server = camera = None
     try:
         if options.mcap_path is not None:
             mcap = McapLog(options.mcap_path, metadata={"robot": config.robot, "node": "ros"})
@@ -138,7 +211,14 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
         def _on_gesture(msg: Any) -> None:
             loop.on_gesture(msg.data, source="ros:" + config.gesture_topic)
 
-        rospy.Subscriber(config.lane_pose_topic, msgs.LanePose, _on_pose, queue_size=1)
+        if vision:
+            _say(f"camera calibration: {files.intrinsic}, {files.extrinsic}")
+            if files.uses_default:
+                _say("warning: no calibration of this robot's own: using Duckietown's "
+                     "default.yaml (calibrate the camera for an accurate lane pose)")
+            camera = _camera_source(rospy, config, options, loop, msgs, calibration)
+        else:
+            rospy.Subscriber(config.lane_pose_topic, msgs.LanePose, _on_pose, queue_size=1)
         rospy.Subscriber(config.gesture_topic, std_msgs.String, _on_gesture, queue_size=10)
         if options.link_port is not None:
             server = LinkServer(inbox, host=options.link_host, port=options.link_port,
@@ -150,6 +230,8 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             cmd.header.stamp = rospy.Time.now()
             cmd.v, cmd.omega = step.v, step.omega
             pub_cmd.publish(cmd)
+            if camera is not None:
+                camera.command_sent(step.v, step.omega)
             pattern = loop.led_change(step)
             if pattern is not None:
                 pub_led.publish(_led_message(msgs, std_msgs.ColorRGBA, pattern, cmd.header.stamp))
@@ -178,7 +260,8 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
         # rospy runs this before closing the publishers when the node is shut down from outside
         # (rosnode kill, a second node of the same name, the master going down).
         rospy.on_shutdown(halt)
-        _say(f"ready: {config.lane_pose_topic} -> {config.car_cmd_topic} "
+        source = (f"{config.camera_topic} (vision)" if vision else config.lane_pose_topic)
+        _say(f"ready: {source} -> {config.car_cmd_topic} "
              f"(preset M={controller.M}, dt={controller.params.dt} s)")
         period = float(controller.params.dt)
         t_start = next_t = time.monotonic()
@@ -198,6 +281,9 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             halt()
         return 0
     finally:
+        if camera is not None:
+            camera.stop()
+            _say(f"vision: {camera.stats.summary()}")
         if server is not None:
             server.stop()
         if mcap is not None:
