@@ -21,15 +21,18 @@ from .conftest import HANDS
 
 P = Preference
 
-# fixture -> (expected finger bits, expected command); from what each fixture's photo shows
+# fixture -> (expected finger bits, expected command); from what each fixture's photo shows.
+# The open hands hold the thumb against the side of the index (0.35 palm lengths from its
+# knuckle): a thumb against the hand counts as folded (as in ASL "A" and "B"), and a flat palm
+# is Stop whatever the thumb does.
 FIXTURES = {
     "fist_landmarks.pbtxt": ("00000", P.FORWARD),
     "thumb_up_landmarks.pbtxt": ("10000", P.LEFT),
     "thumb_up_rotated_landmarks.pbtxt": ("10000", P.LEFT),
     "pointing_up_landmarks.pbtxt": ("01000", P.NONE),
     "victory_landmarks.pbtxt": ("01100", P.NONE),
-    "expected_right_up_hand_landmarks.prototxt": ("11111", P.STOP),
-    "expected_right_down_hand_landmarks.prototxt": ("11111", P.STOP),
+    "expected_right_up_hand_landmarks.prototxt": ("01111", P.STOP),
+    "expected_right_down_hand_landmarks.prototxt": ("01111", P.STOP),
 }
 
 
@@ -102,7 +105,9 @@ def test_bad_landmarks_are_rejected() -> None:
     with pytest.raises(ValueError):
         finger_states(np.zeros((21, 3)))  # degenerate
     with pytest.raises(ValueError):
-        HandGeometry(thumb_side=0.9, thumb_out=0.5)
+        HandGeometry(thumb_gap=0.0)
+    with pytest.raises(ValueError):
+        HandGeometry(ratio_margin=-0.1)
     with pytest.raises(ValueError, match="bogus"):
         HandGeometry.from_dict({"bogus": 1.0})
     with pytest.raises(ValueError):

@@ -2,23 +2,33 @@
 
 MediaPipe Hands (mediapipe 0.10.21, the legacy ``mediapipe.solutions.hands`` API, whose wheel
 ships the palm-detection and landmark models: nothing is downloaded) finds one hand and its 21
-landmarks; :mod:`fepilot.human.hand` turns them into finger states in the hand's own frame;
+landmarks, with a fallback pass when the first finds nothing (:mod:`fepilot.human.detection`);
+:mod:`fepilot.human.hand` turns the landmarks into finger states in the hand's own frame;
 :class:`~fepilot.human.mapping.GestureMapping` maps those to a command; a
 :class:`~fepilot.human.mapping.CommandSmoother` votes over the last frames. A hand whose
-MediaPipe score is below ``min_score`` counts as no hand. mediapipe is imported only when a
-recognizer is created, never when this package is imported.
+MediaPipe score is below ``min_score`` counts as no hand. A reading close to a threshold
+(:func:`~fepilot.human.hand.doubtful`) gets a second look through the first fallback pass,
+and the measures of both looks are averaged. mediapipe is imported only when a recognizer is
+created, never when this package is imported.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fepilot.core.config import check_keys
-from fepilot.human.hand import FingerStates, HandGeometry, finger_measures, finger_states
+from fepilot.human.detection import FALLBACK_PASSES, HandDetector
+from fepilot.human.hand import (
+    FingerStates,
+    HandGeometry,
+    doubtful,
+    finger_measures,
+    states_from_measures,
+)
 from fepilot.human.hand import palm_facing as _palm_facing
 from fepilot.human.mapping import CommandSmoother, GestureMapping
 from fepilot.rover.preferences import Preference
@@ -45,6 +55,19 @@ class GestureConfig:
         MediaPipe's landmark model (0: lite, the authors'; 1: full).
     window, min_votes : int
         Smoothing: a command must hold ``min_votes`` of the last ``window`` frames.
+    fallback : tuple of str
+        Passes tried when the first finds no plausible hand, in order (names in
+        :data:`~fepilot.human.detection.FALLBACK_PASSES`; empty: no fallback).
+    fallback_detection_confidence : float
+        MediaPipe's detection and presence thresholds in the fallback passes, in [0, 1].
+    fallback_min_score : float
+        Handedness score a fallback hand needs (at least ``min_score``), in [0, 1].
+    downscale_px : int
+        Long side of the ``"downscale"`` pass's image (pixels).
+    min_palm_px : float
+        Shortest plausible palm |wrist -> middle knuckle| (pixels); smaller hands are rejected.
+    second_look : bool
+        Whether a doubtful reading is looked at again through the first fallback pass.
     """
 
     mapping: GestureMapping = field(default_factory=GestureMapping)
@@ -55,9 +78,30 @@ class GestureConfig:
     model_complexity: int = 1
     window: int = 5
     min_votes: int = 3
+    fallback: tuple[str, ...] = ("downscale", "low_threshold", "swap_channels")
+    fallback_detection_confidence: float = 0.2
+    fallback_min_score: float = 0.9
+    downscale_px: int = 256
+    min_palm_px: float = 16.0
+    second_look: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("min_score", "min_detection_confidence", "min_tracking_confidence"):
+        if isinstance(self.fallback, str):
+            raise ValueError("GestureConfig.fallback is a list of pass names, not one string")
+        object.__setattr__(self, "fallback", tuple(self.fallback))
+        for name in self.fallback:
+            if name not in FALLBACK_PASSES:
+                raise ValueError(f"GestureConfig.fallback: unknown pass {name!r}; known: "
+                                 f"{', '.join(FALLBACK_PASSES)}")
+        if not isinstance(self.downscale_px, int) or self.downscale_px < 64:
+            raise ValueError(f"GestureConfig.downscale_px must be an int >= 64, "
+                             f"got {self.downscale_px!r}")
+        if not isinstance(self.min_palm_px, int | float) or not self.min_palm_px >= 0:
+            raise ValueError(f"GestureConfig.min_palm_px must be >= 0, got {self.min_palm_px!r}")
+        if not isinstance(self.second_look, bool):
+            raise ValueError(f"GestureConfig.second_look must be a bool, got {self.second_look!r}")
+        for name in ("min_score", "min_detection_confidence", "min_tracking_confidence",
+                     "fallback_detection_confidence", "fallback_min_score"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"GestureConfig.{name} must be in [0, 1], got {v!r}")
@@ -85,7 +129,7 @@ class GestureReading:
     Attributes
     ----------
     hand : bool
-        Whether a hand above the confidence threshold was found.
+        Whether a plausible hand above the confidence threshold was found.
     handedness : str or None
         MediaPipe's ``"Left"`` / ``"Right"`` label.
     score : float or None
@@ -101,6 +145,11 @@ class GestureReading:
         Landmarks in pixels (z scaled like x).
     measures : dict
         The measured quantities behind the finger states (for logs and ``--json``).
+    source : str or None
+        The detection pass that found the hand (``"first"``, ``"downscale"``, ...;
+        ``"first+downscale"`` after a second look).
+    doubtful : bool
+        Whether the first reading lay near a threshold (see :func:`~fepilot.human.hand.doubtful`).
     """
 
     hand: bool
@@ -112,6 +161,8 @@ class GestureReading:
     command: Preference
     landmarks: NDArray[np.float64] | None = None
     measures: dict[str, Any] = field(default_factory=dict)
+    source: str | None = None
+    doubtful: bool = False
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dictionary (no landmarks)."""
@@ -125,7 +176,27 @@ class GestureReading:
             "palm_facing": self.palm_facing,
             "command": self.command.value,
             "measures": self.measures,
+            "source": self.source,
+            "doubtful": self.doubtful,
         }
+
+
+def _no_hand(cfg: GestureConfig, handedness: str | None, score: float | None) -> GestureReading:
+    raw = cfg.mapping.command(None)
+    return GestureReading(False, handedness, score, None, None, raw,
+                          Preference.STOP if raw is None else raw)
+
+
+def _reading(points: NDArray[np.float64], handedness: str | None, score: float | None,
+             cfg: GestureConfig, m: dict[str, NDArray[np.float64]], source: str | None,
+             doubt: bool) -> GestureReading:
+    fingers = FingerStates(*(bool(b) for b in states_from_measures(m, cfg.geometry)[0]))
+    measures = {k: np.round(np.asarray(v)[0], 3).tolist() for k, v in m.items()}
+    facing = _palm_facing(points, handedness) if handedness in ("Left", "Right") else None
+    raw = cfg.mapping.command(fingers)
+    assert raw is not None
+    return GestureReading(True, handedness, score, fingers, facing, raw, raw,
+                          np.asarray(points, dtype=np.float64), measures, source, doubt)
 
 
 def classify_landmarks(
@@ -134,7 +205,7 @@ def classify_landmarks(
     score: float | None = None,
     config: GestureConfig | None = None,
 ) -> GestureReading:
-    """Classify one hand given its landmarks (no smoothing).
+    """Classify one hand given its landmarks (no smoothing, no second look).
 
     Parameters
     ----------
@@ -146,28 +217,20 @@ def classify_landmarks(
     """
     cfg = config or GestureConfig()
     if points is None or (score is not None and score < cfg.min_score):
-        raw = cfg.mapping.command(None)
-        return GestureReading(False, handedness, score, None, None, raw,
-                              Preference.STOP if raw is None else raw)
-    fingers = finger_states(points, cfg.geometry)
+        return _no_hand(cfg, handedness, score)
     m = finger_measures(points, cfg.geometry)
-    measures = {k: np.round(v[0], 3).tolist() for k, v in m.items()}
-    facing = _palm_facing(points, handedness) if handedness in ("Left", "Right") else None
-    raw = cfg.mapping.command(fingers)
-    assert raw is not None
-    return GestureReading(True, handedness, score, fingers, facing, raw, raw,
-                          np.asarray(points, dtype=np.float64), measures)
+    return _reading(points, handedness, score, cfg, m, None, bool(doubtful(m, cfg.geometry)[0]))
 
 
 class GestureRecognizer:
-    """MediaPipe Hands plus the finger rule, the mapping and the smoother.
+    """MediaPipe Hands (with its fallback) plus the finger rule, the mapping and the smoother.
 
     Parameters
     ----------
     config : GestureConfig, optional
     static_image_mode : bool
-        True for unrelated still images (detection on every image), False for video
-        (tracking between frames, faster).
+        True for unrelated still images (detection on every image, every fallback pass),
+        False for video (tracking between frames, faster; at most one fallback pass a frame).
 
     Examples
     --------
@@ -177,44 +240,38 @@ class GestureRecognizer:
     """
 
     def __init__(self, config: GestureConfig | None = None, static_image_mode: bool = False):
-        import mediapipe as mp  # lazy: heavy, and only the operator's machine needs it
-
         self.config = config or GestureConfig()
-        self._hands = mp.solutions.hands.Hands(
-            static_image_mode=static_image_mode,
-            max_num_hands=1,
-            model_complexity=self.config.model_complexity,
-            min_detection_confidence=self.config.min_detection_confidence,
-            min_tracking_confidence=self.config.min_tracking_confidence,
-        )
+        self.detector = HandDetector(self.config, static_image_mode)
         self.smoother = CommandSmoother(self.config.window, self.config.min_votes)
 
     def detect(self, frame_bgr: NDArray[Any]) -> GestureReading:
         """Classify one BGR frame without smoothing."""
-        import cv2
-
         img = np.asarray(frame_bgr)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise ValueError(f"expected a BGR uint8 image (H, W, 3), got {img.dtype} {img.shape}")
-        h, w = img.shape[:2]
-        res = self._hands.process(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-        if not res.multi_hand_landmarks:
-            return classify_landmarks(None, config=self.config)
-        lms = res.multi_hand_landmarks[0].landmark
-        pts = np.array([[p.x * w, p.y * h, p.z * w] for p in lms], dtype=np.float64)
-        cls = res.multi_handedness[0].classification[0]
-        return classify_landmarks(pts, str(cls.label), float(cls.score), self.config)
+        cfg = self.config
+        det = self.detector.detect(img)
+        if det.points is None:
+            return _no_hand(cfg, det.handedness, det.score)
+        m = finger_measures(det.points, cfg.geometry)
+        doubt = bool(doubtful(m, cfg.geometry)[0])
+        source = det.source
+        if doubt and cfg.second_look and cfg.fallback and det.source == "first":
+            again = self.detector.look_again(img)
+            if again.points is not None:  # two looks at one hand: average what they measure
+                m2 = finger_measures(again.points, cfg.geometry)
+                m = {k: (m[k] + m2[k]) / 2.0 for k in m}
+                source = f"{det.source}+{again.source}"
+        return _reading(det.points, det.handedness, det.score, cfg, m, source, doubt)
 
     def process(self, frame_bgr: NDArray[Any]) -> GestureReading:
         """Classify one video frame and smooth: ``command`` is the smoothed command."""
         r = self.detect(frame_bgr)
-        cmd = self.smoother.update(r.raw)
-        return GestureReading(r.hand, r.handedness, r.score, r.fingers, r.palm_facing, r.raw,
-                              cmd, r.landmarks, r.measures)
+        return replace(r, command=self.smoother.update(r.raw))
 
     def close(self) -> None:
-        """Release MediaPipe's graph."""
-        self._hands.close()
+        """Release MediaPipe's graphs."""
+        self.detector.close()
 
     def __enter__(self) -> GestureRecognizer:
         return self

@@ -2,24 +2,28 @@
 
 The authors decide "finger up" from image axes (thumb tip right of its joint, finger tips above
 their middle joint): that assumes an upright right hand and fails on a left hand, a rolled
-wrist or a mirrored webcam. Here every measure is a ratio of distances or a coordinate in a
-frame built from the hand itself, so it is unchanged by any rotation, translation, scale *and
-reflection* of the landmarks (hence the same for a left hand, a right hand and a mirror image):
+wrist, a hand pointing down or a mirrored webcam. Here every measure is a ratio of distances or
+a distance in palm lengths, so it is unchanged by any rotation, translation, scale *and
+reflection* of the landmarks (hence the same for a left hand, a right hand, a hand pointing up
+or down, and a mirror image):
 
 * **hand frame**: origin the wrist (0); axis ``y`` from the wrist to the middle-finger knuckle
   (9); axis ``x`` from the little-finger knuckle (17) towards the index knuckle (5), made
   orthogonal to ``y`` (so ``+x`` always points to the thumb side, whatever the chirality);
   unit length the palm length |0 -> 9|.
 * **index .. pinky** are extended when the tip is farther from the wrist than the middle joint
-  (PIP) by the factor ``finger_ratio``: |0 -> tip| / |0 -> PIP| (about 0.5-0.8 curled,
-  1.3-1.45 straight on real hands).
-* **thumb** is extended when its tip stands out sideways beyond the index knuckle by more
-  than ``thumb_out`` palm lengths, or, lying along the index side (offset above
-  ``thumb_side``), does not reach forward past the knuckle line by more than ``thumb_wrap``
-  (a thumb that wraps over curled fingers reaches well past it).
+  (PIP) by the factor ``finger_ratio``: |0 -> tip| / |0 -> PIP| (about 0.4-0.8 curled,
+  1.25-1.5 straight on the real photos).
+* **thumb** is extended when its tip stands away from the rest of the hand: the distance from
+  the thumb tip to the nearest joint (knuckle, PIP or DIP) of the four fingers is more than
+  ``thumb_gap`` palm lengths. A thumb folded into a fist, laid along the index (ASL "A"),
+  across the curled fingers (ASL "S", "I") or across the palm (ASL "B") touches the hand
+  (0.07-0.34 on the photos); a thumbs-up, a spread palm or a call sign holds it away (0.7 and
+  more).
 
 Handedness (MediaPipe's label) does not enter the decision; it gives the chirality that tells
 whether the camera sees the palm or the back of the hand (:func:`palm_facing`).
+:func:`hand_problems` checks that a set of landmarks has the proportions of a hand at all.
 """
 
 from __future__ import annotations
@@ -35,18 +39,26 @@ __all__ = [
     "FINGERS",
     "FingerStates",
     "HandGeometry",
+    "doubtful",
     "finger_measures",
     "finger_states",
     "finger_states_batch",
     "hand_frame",
+    "hand_problems",
     "palm_facing",
+    "states_from_measures",
 ]
 
 #: Finger names, in MediaPipe's order.
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "pinky")
-WRIST, THUMB_TIP, INDEX_MCP, MIDDLE_MCP, PINKY_MCP = 0, 4, 5, 9, 17
+WRIST, THUMB_TIP, INDEX_MCP, MIDDLE_MCP, RING_MCP, PINKY_MCP = 0, 4, 5, 9, 13, 17
 _PIPS = np.array([6, 10, 14, 18])
 _TIPS = np.array([8, 12, 16, 20])
+#: Knuckles, PIP and DIP joints of index .. pinky: what a folded thumb touches.
+_FINGER_JOINTS = np.array([5, 6, 7, 9, 10, 11, 13, 14, 15, 17, 18, 19])
+#: Bones of the five fingers (joint pairs), for the proportion check.
+_PHALANGES = np.array([(1, 2), (2, 3), (3, 4), (5, 6), (6, 7), (7, 8), (9, 10), (10, 11),
+                       (11, 12), (13, 14), (14, 15), (15, 16), (17, 18), (18, 19), (19, 20)])
 
 
 @dataclass(frozen=True)
@@ -72,28 +84,29 @@ class HandGeometry:
     ----------
     finger_ratio : float
         A finger is extended when |wrist->tip| > finger_ratio * |wrist->PIP|.
-    thumb_out : float
-        Thumb extended when its tip is more than this far beyond the index knuckle, sideways.
-    thumb_side : float
-        ... or more than this far sideways and ...
-    thumb_wrap : float
-        ... not more than this far forward of the index knuckle (else it wraps a fist).
+    thumb_gap : float
+        The thumb is extended when its tip is farther than this from every knuckle, PIP and
+        DIP joint of the four fingers.
+    ratio_margin, gap_margin : float
+        A reading with a finger ratio within ``ratio_margin`` of ``finger_ratio``, or a thumb
+        gap within ``gap_margin`` of ``thumb_gap``, is doubtful (worth a second look).
     depth_weight : float
         Weight of MediaPipe's relative depth z in the distances (0 = image plane only).
     """
 
     finger_ratio: float = 1.05
-    thumb_out: float = 0.5
-    thumb_side: float = 0.08
-    thumb_wrap: float = 0.2
+    thumb_gap: float = 0.5
+    ratio_margin: float = 0.08
+    gap_margin: float = 0.1
     depth_weight: float = 1.0
 
     def __post_init__(self) -> None:
         check_finite_numbers(self)
-        if self.finger_ratio <= 0 or self.depth_weight < 0:
-            raise ValueError("HandGeometry: finger_ratio must be > 0 and depth_weight >= 0")
-        if self.thumb_side >= self.thumb_out:
-            raise ValueError("HandGeometry: thumb_side must be smaller than thumb_out")
+        if self.finger_ratio <= 0 or self.thumb_gap <= 0 or self.depth_weight < 0:
+            raise ValueError("HandGeometry: finger_ratio and thumb_gap must be > 0, "
+                             "depth_weight >= 0")
+        if self.ratio_margin < 0 or self.gap_margin < 0:
+            raise ValueError("HandGeometry: ratio_margin and gap_margin must be >= 0")
 
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> HandGeometry:
@@ -154,21 +167,52 @@ def hand_frame(
 def finger_measures(
     points: ArrayLike, geometry: HandGeometry | None = None
 ) -> dict[str, NDArray[np.float64]]:
-    """The quantities the rule thresholds, shape (N,) or (N, 4) each.
+    """The quantities the rule thresholds.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 21, 3) or (21, 3)
 
     Returns
     -------
     dict
         ``finger_ratio`` (N, 4): |0->tip| / |0->PIP| for index..pinky;
-        ``thumb_side`` (N,): tip offset beyond the index knuckle along x (palm lengths);
-        ``thumb_reach`` (N,): tip offset forward of the index knuckle along y.
+        ``thumb_gap`` (N,): distance from the thumb tip to the nearest knuckle, PIP or DIP
+        joint of the four fingers, in palm lengths.
     """
     local, _, _ = hand_frame(points, geometry)
     tips = np.linalg.norm(local[:, _TIPS], axis=-1)  # (N, 4)
     pips = np.linalg.norm(local[:, _PIPS], axis=-1)
-    off = local[:, THUMB_TIP] - local[:, INDEX_MCP]  # (N, 3)
-    return {"finger_ratio": tips / np.maximum(pips, 1e-12), "thumb_side": off[:, 0],
-            "thumb_reach": off[:, 1]}
+    gaps = np.linalg.norm(local[:, _FINGER_JOINTS] - local[:, THUMB_TIP : THUMB_TIP + 1],
+                          axis=-1)  # (N, 12)
+    return {"finger_ratio": tips / np.maximum(pips, 1e-12), "thumb_gap": gaps.min(axis=1)}
+
+
+def states_from_measures(
+    measures: dict[str, NDArray[np.float64]], geometry: HandGeometry | None = None
+) -> NDArray[np.bool_]:
+    """Threshold :func:`finger_measures` (or an average of several readings of one hand).
+
+    Returns
+    -------
+    ndarray of bool, shape (N, 5)
+        (thumb, index, middle, ring, pinky) extended.
+    """
+    geo = geometry or HandGeometry()
+    ratio = np.asarray(measures["finger_ratio"], dtype=np.float64).reshape(-1, 4)
+    gap = np.asarray(measures["thumb_gap"], dtype=np.float64).reshape(-1)
+    return np.concatenate([(gap > geo.thumb_gap)[:, None], ratio > geo.finger_ratio], axis=1)
+
+
+def doubtful(
+    measures: dict[str, NDArray[np.float64]], geometry: HandGeometry | None = None
+) -> NDArray[np.bool_]:
+    """Whether a reading lies near a threshold (within the margins), shape (N,)."""
+    geo = geometry or HandGeometry()
+    ratio = np.asarray(measures["finger_ratio"], dtype=np.float64).reshape(-1, 4)
+    gap = np.asarray(measures["thumb_gap"], dtype=np.float64).reshape(-1)
+    near_ratio = np.any(np.abs(ratio - geo.finger_ratio) < geo.ratio_margin, axis=1)
+    return near_ratio | (np.abs(gap - geo.thumb_gap) < geo.gap_margin)
 
 
 def finger_states_batch(
@@ -185,12 +229,7 @@ def finger_states_batch(
     ndarray of bool, shape (N, 5)
         (thumb, index, middle, ring, pinky) extended.
     """
-    geo = geometry or HandGeometry()
-    m = finger_measures(points, geo)
-    fingers = m["finger_ratio"] > geo.finger_ratio  # (N, 4)
-    side, reach = m["thumb_side"], m["thumb_reach"]
-    thumb = (side > geo.thumb_out) | ((side > geo.thumb_side) & (reach < geo.thumb_wrap))
-    return np.concatenate([thumb[:, None], fingers], axis=1)
+    return states_from_measures(finger_measures(points, geometry), geometry)
 
 
 def finger_states(points: ArrayLike, geometry: HandGeometry | None = None) -> FingerStates:
@@ -207,6 +246,58 @@ def finger_states(points: ArrayLike, geometry: HandGeometry | None = None) -> Fi
         raise ValueError(f"one hand has shape (21, 3), got {P.shape}")
     row = finger_states_batch(P[None], geometry)[0]
     return FingerStates(*(bool(b) for b in row))
+
+
+def hand_problems(
+    points: ArrayLike,
+    size: tuple[int, int] | None = None,
+    min_palm: float = 0.0,
+    margin: float = 0.5,
+) -> list[str]:
+    """Why a set of landmarks is not a plausible hand (empty list: plausible).
+
+    The bounds are anatomical and wide (MediaPipe always draws some hand, so these catch
+    gross failures; a confident false hand usually has the right shape and is rejected by its
+    score and size instead):
+
+    * the palm length |0 -> 9| is at least ``min_palm`` (input units);
+    * the index and little-finger metacarpals |0 -> 5|, |0 -> 17| are 0.6-1.6 palm lengths
+      (about 1.0 and 0.9 on real hands) and the knuckles run index, middle, ring, little
+      across the palm (middle and ring knuckles on the same side as on a hand);
+    * no phalanx is longer than 1.2 palm lengths (real ones: 0.1-0.7);
+    * with ``size = (width, height)``, no landmark lies more than ``margin`` palm lengths
+      outside the image.
+
+    Parameters
+    ----------
+    points : array_like, shape (21, 3) or (21, 2)
+        One hand's landmarks (pixels when ``size`` is given).
+    """
+    P = np.asarray(points, dtype=np.float64)
+    if P.shape not in ((21, 3), (21, 2)) or not np.all(np.isfinite(P)):
+        return ["not 21 finite landmarks"]
+    palm = float(np.linalg.norm(P[MIDDLE_MCP, :2] - P[WRIST, :2]))
+    out: list[str] = []
+    if palm < max(min_palm, 1e-9):
+        return [f"palm {palm:.1f} shorter than {min_palm:g}"]
+    local, _, _ = hand_frame(P)
+    L = local[0]
+    for k in (INDEX_MCP, PINKY_MCP):
+        r = float(np.linalg.norm(L[k]))
+        if not 0.6 <= r <= 1.6:
+            out.append(f"metacarpal 0-{k} is {r:.2f} palm lengths")
+    x = L[[INDEX_MCP, MIDDLE_MCP, RING_MCP, PINKY_MCP], 0]
+    if not (x[0] > x[2] and x[1] > x[3]):
+        out.append("knuckles out of order across the palm")
+    bones = np.linalg.norm(L[_PHALANGES[:, 0]] - L[_PHALANGES[:, 1]], axis=-1)
+    if np.max(bones) > 1.2:
+        out.append(f"a phalanx of {np.max(bones):.2f} palm lengths")
+    if size is not None:
+        w, h = size
+        lo = -margin * palm
+        if (np.min(P[:, :2]) < lo or np.max(P[:, 0]) > w - lo or np.max(P[:, 1]) > h - lo):
+            out.append("landmarks outside the image")
+    return out
 
 
 def palm_facing(points: ArrayLike, handedness: str) -> bool:

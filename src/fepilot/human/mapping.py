@@ -1,8 +1,10 @@
-"""Finger states -> preference: the authors' table by default, configurable, plus smoothing.
+"""Finger states -> preference: the authors' table plus a flat palm, configurable; smoothing.
 
-Default (the authors' code): fist (0,0,0,0,0) -> Forward; open palm (1,1,1,1,1) -> Stop;
-thumb only (1,0,0,0,0) -> Left; pinky only (0,0,0,0,1) -> Right; any other tuple -> no
-command (``NONE``); no hand visible -> Stop (or, as a setting, keep the last command).
+The authors' code: fist (0,0,0,0,0) -> Forward; open palm (1,1,1,1,1) -> Stop; thumb only
+(1,0,0,0,0) -> Left; pinky only (0,0,0,0,1) -> Right; any other tuple -> no command
+(``NONE``); no hand visible -> Stop (or, as a setting, keep the last command). The default
+here adds (0,1,1,1,1) -> Stop: a flat palm with the four fingers extended means Stop whatever
+the thumb does (spread, or folded across the palm as in ASL "B").
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from fepilot.core.config import check_keys
 from fepilot.human.hand import FingerStates
 from fepilot.rover.preferences import Preference
 
-__all__ = ["AUTHORS_MAPPING", "CommandSmoother", "GestureMapping"]
+__all__ = ["AUTHORS_MAPPING", "DEFAULT_MAPPING", "CommandSmoother", "GestureMapping"]
 
 Bits = tuple[int, int, int, int, int]
 
@@ -26,6 +28,9 @@ AUTHORS_MAPPING: dict[Bits, Preference] = {
     (1, 0, 0, 0, 0): Preference.LEFT,
     (0, 0, 0, 0, 1): Preference.RIGHT,
 }
+
+#: The default: the authors' table, and a flat palm is Stop with the thumb folded too.
+DEFAULT_MAPPING: dict[Bits, Preference] = {**AUTHORS_MAPPING, (0, 1, 1, 1, 1): Preference.STOP}
 
 
 def _bits(key: object) -> Bits:
@@ -46,14 +51,15 @@ class GestureMapping:
     Attributes
     ----------
     table : mapping of 5-tuples of 0/1 to Preference
-        Finger tuples that mean a command (keys may be given as strings like ``"10000"``).
+        Finger tuples that mean a command (keys may be given as strings like ``"10000"``);
+        default :data:`DEFAULT_MAPPING`.
     other : Preference
         What any tuple not in ``table`` means (default ``NONE``: no command).
     no_hand : {"stop", "keep"}
         With no hand visible: Stop (the authors), or keep the last command.
     """
 
-    table: Mapping[Bits, Preference] = field(default_factory=lambda: dict(AUTHORS_MAPPING))
+    table: Mapping[Bits, Preference] = field(default_factory=lambda: dict(DEFAULT_MAPPING))
     other: Preference = Preference.NONE
     no_hand: str = "stop"
 

@@ -1,0 +1,191 @@
+"""Finding the hand: MediaPipe Hands, then a fallback pass when the first one finds nothing.
+
+The first pass is MediaPipe Hands as configured (tracking between frames in video mode). When
+it finds no hand, or one that fails the checks below, a second MediaPipe graph (static image
+mode, lower thresholds ``fallback_detection_confidence``) looks again at a changed copy of the
+frame. The changes, each a name in ``GestureConfig.fallback``:
+
+* ``"downscale"``: the frame shrunk with area averaging so that its long side is
+  ``downscale_px``. MediaPipe resizes every frame to its 192 x 192 palm-detector input by
+  plain interpolation; on large or detailed frames that aliases, and a smoothed copy is found.
+* ``"low_threshold"``: the same frame, with the fallback graph's lower thresholds.
+* ``"swap_channels"``: red and blue exchanged. The palm detector leans on skin colour; against
+  a skin-coloured background (a wooden floor) a grey or cold-lit hand is not found, and with
+  the channels exchanged the background no longer looks like skin.
+
+A still image tries them in this order until one finds a hand. In video mode a frame without
+a hand tries one of them (the one that last worked first, else the next in turn), so a frame
+costs at most two detections. Every candidate must pass :func:`~fepilot.human.hand.hand_problems`
+(palm at least ``min_palm_px`` long, hand proportions, landmarks inside the image) and have a
+handedness score of at least ``min_score``; a fallback candidate needs
+``max(min_score, fallback_min_score)``, since its thresholds are lower.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fepilot.human.hand import hand_problems
+
+if TYPE_CHECKING:
+    from fepilot.human.gestures import GestureConfig
+
+__all__ = ["FALLBACK_PASSES", "Detection", "HandDetector"]
+
+
+def _downscale(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> NDArray[Any]:
+    import cv2
+
+    s = long_side / max(rgb.shape[:2])
+    if s >= 1.0:
+        return rgb
+    return cv2.resize(rgb, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+
+
+def _low_threshold(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> NDArray[Any]:
+    return rgb
+
+
+def _swap_channels(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> NDArray[Any]:
+    return bgr  # OpenCV's BGR read as RGB: red and blue exchanged
+
+
+#: Fallback passes: name -> (frame BGR, frame RGB, downscale_px) -> the RGB image to look at.
+#: None of them crops or pads, so MediaPipe's normalized landmarks map back unchanged.
+FALLBACK_PASSES: dict[str, Callable[[NDArray[Any], NDArray[Any], int], NDArray[Any]]] = {
+    "downscale": _downscale,
+    "low_threshold": _low_threshold,
+    "swap_channels": _swap_channels,
+}
+
+
+@dataclass(frozen=True)
+class Detection:
+    """The outcome of looking for a hand in one frame.
+
+    Attributes
+    ----------
+    points : ndarray, shape (21, 3), or None
+        The accepted hand's landmarks in pixels of the frame (z scaled like x); None: no hand.
+    handedness : str or None
+        MediaPipe's ``"Left"`` / ``"Right"`` of the accepted hand, or of the best rejected one.
+    score : float or None
+        Its handedness score (also for a rejected hand, for logs).
+    source : str or None
+        Which pass found it: ``"first"`` or a fallback name; None when no hand was accepted.
+    rejected : tuple of str
+        Why candidates were turned down (``"first: score 0.41 < 0.6"``, ...).
+    """
+
+    points: NDArray[np.float64] | None
+    handedness: str | None
+    score: float | None
+    source: str | None
+    rejected: tuple[str, ...] = ()
+
+
+def _candidate(res: Any, w: int, h: int) -> tuple[NDArray[np.float64], str, float] | None:
+    if not res.multi_hand_landmarks:
+        return None
+    lms = res.multi_hand_landmarks[0].landmark
+    pts = np.array([[p.x * w, p.y * h, p.z * w] for p in lms], dtype=np.float64)
+    cls = res.multi_handedness[0].classification[0]
+    return pts, str(cls.label), float(cls.score)
+
+
+class HandDetector:
+    """MediaPipe Hands with the fallback passes and the plausibility checks.
+
+    Parameters
+    ----------
+    config : GestureConfig
+    static_image_mode : bool
+        True for unrelated still images, False for video (tracking in the first pass).
+    """
+
+    def __init__(self, config: GestureConfig, static_image_mode: bool = False) -> None:
+        import mediapipe as mp  # lazy: heavy, and only the operator's machine needs it
+
+        self.config = config
+        self.static_image_mode = static_image_mode
+        hands = mp.solutions.hands.Hands
+        self._first = hands(static_image_mode=static_image_mode, max_num_hands=1,
+                            model_complexity=config.model_complexity,
+                            min_detection_confidence=config.min_detection_confidence,
+                            min_tracking_confidence=config.min_tracking_confidence)
+        thr = config.fallback_detection_confidence
+        self._second = None if not config.fallback else hands(
+            static_image_mode=True, max_num_hands=1, model_complexity=config.model_complexity,
+            min_detection_confidence=thr, min_tracking_confidence=thr)
+        self._turn = 0  # video mode: the fallback pass to try next
+
+    def _look(self, graph: Any, image: NDArray[Any], w: int, h: int, name: str,
+              min_score: float, rejected: list[str]) -> Detection | None:
+        cand = _candidate(graph.process(np.ascontiguousarray(image)), w, h)
+        if cand is None:
+            return None
+        pts, label, score = cand
+        problems = hand_problems(pts, (w, h), self.config.min_palm_px)
+        if score < min_score:
+            problems.insert(0, f"score {score:.2f} < {min_score:g}")
+        if problems:
+            rejected.append(f"{name}: {'; '.join(problems)}")
+            return Detection(None, label, score, None)
+        return Detection(pts, label, score, name)
+
+    def look_again(self, frame_bgr: NDArray[Any], name: str | None = None) -> Detection:
+        """One fallback pass (default: the first in ``config.fallback``) on a frame."""
+        import cv2
+
+        if self._second is None:
+            raise ValueError("no fallback passes configured")
+        name = name or self.config.fallback[0]
+        h, w = frame_bgr.shape[:2]
+        rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
+        rejected: list[str] = []
+        got = self._look(self._second, FALLBACK_PASSES[name](frame_bgr, rgb,
+                         self.config.downscale_px), w, h, name, self._fallback_score, rejected)
+        return got or Detection(None, None, None, None, tuple(rejected))
+
+    @property
+    def _fallback_score(self) -> float:
+        return max(self.config.min_score, self.config.fallback_min_score)
+
+    def detect(self, frame_bgr: NDArray[Any]) -> Detection:
+        """Look for one hand in a BGR uint8 frame (H, W, 3)."""
+        import cv2
+
+        h, w = frame_bgr.shape[:2]
+        rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
+        rejected: list[str] = []
+        best = self._look(self._first, rgb, w, h, "first", self.config.min_score, rejected)
+        if best is not None and best.points is not None:
+            return best
+        names = self.config.fallback
+        if self._second is not None:
+            order = names if self.static_image_mode else (names[self._turn % len(names)],)
+            for name in order:
+                image = FALLBACK_PASSES[name](frame_bgr, rgb, self.config.downscale_px)
+                got = self._look(self._second, image, w, h, name, self._fallback_score,
+                                 rejected)
+                if got is not None and got.points is not None:
+                    return Detection(got.points, got.handedness, got.score, got.source,
+                                     tuple(rejected))
+                if got is not None and (best is None or (got.score or 0) > (best.score or 0)):
+                    best = got
+            if not self.static_image_mode:
+                self._turn += 1  # this pass found nothing: the next frame tries the next one
+        if best is None:
+            return Detection(None, None, None, None, tuple(rejected))
+        return Detection(None, best.handedness, best.score, None, tuple(rejected))
+
+    def close(self) -> None:
+        """Release MediaPipe's graphs."""
+        self._first.close()
+        if self._second is not None:
+            self._second.close()
