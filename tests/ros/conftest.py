@@ -146,13 +146,14 @@ class NodeProcess:
 
 @pytest.fixture
 def start_node(ros_env: dict[str, str]) -> Iterator[Any]:
-    """A factory: ``start_node(*args)`` runs ``fepilot ros --robot testbot *args``."""
+    """A factory: ``start_node(*args, env={...})`` runs ``fepilot ros --robot testbot *args``
+    (``env``: extra environment variables)."""
     nodes: list[NodeProcess] = []
-    env = dict(ros_env)
-    env.pop("PYTHONPATH", None)  # our code must find rospy on its own
+    base = dict(ros_env)
+    base.pop("PYTHONPATH", None)  # our code must find rospy on its own
 
-    def _start(*args: str) -> NodeProcess:
-        node = NodeProcess(["--robot", "testbot", *args], env)
+    def _start(*args: str, env: dict[str, str] | None = None) -> NodeProcess:
+        node = NodeProcess(["--robot", "testbot", *args], {**base, **(env or {})})
         nodes.append(node)
         node.wait_for("ready")
         return node

@@ -128,7 +128,7 @@ def _camera_source(rospy: Any, config: NodeConfig, options: NodeOptions, loop: D
                  if options.debug_image else None)
 
     def publish_estimate(r: FrameResult) -> None:
-        stamp = rospy.Time.from_sec(r.stamp) if r.stamp > 0 else rospy.Time.now()
+        stamp = r.ref if r.stamp > 0 else rospy.Time.now()  # the frame's own stamp
         pose = msgs.LanePose(d=r.d, phi=r.phi, curvature=r.estimate.curvature,
                              in_lane=r.accepted,
                              status=msgs.LanePose.NORMAL if r.accepted else msgs.LanePose.ERROR)
@@ -144,7 +144,7 @@ def _camera_source(rospy: Any, config: NodeConfig, options: NodeOptions, loop: D
                               overlay=options.debug_image).start()
 
     def _on_image(msg: Any) -> None:
-        camera.submit(msg.data, msg.header.stamp.to_sec())
+        camera.submit(msg.data, msg.header.stamp.to_sec(), ref=msg.header.stamp)
 
     rospy.Subscriber(config.camera_topic, image_cls, _on_image, queue_size=1,
                      buff_size=_IMAGE_BUFF_SIZE)

@@ -28,7 +28,8 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -80,6 +81,9 @@ class FrameResult:
         Camera stamp -> estimate ready (s, wall clock), None without a stamp.
     overlay_jpeg : bytes or None
         The debug overlay (segments and estimate over the frame) as JPEG, when enabled.
+    ref : object
+        What :meth:`CameraPoseSource.submit` got as ``ref`` (the node: the frame's ROS stamp,
+        echoed in the header of what it publishes).
     """
 
     seq: int
@@ -92,6 +96,7 @@ class FrameResult:
     accepted: bool
     latency_s: float | None = None
     overlay_jpeg: bytes | None = None
+    ref: Any = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -193,7 +198,7 @@ class CameraPoseSource:
         self._clock: Clock = clock if clock is not None else time.monotonic
         self._wall: Clock = wall_clock if wall_clock is not None else time.time
         self._cond = threading.Condition()
-        self._pending: tuple[bytes, float, float, int] | None = None
+        self._pending: tuple[bytes, float, float, int, Any] | None = None
         self._stop = False
         self._thread: threading.Thread | None = None
         self._command = (0.0, 0.0)
@@ -204,14 +209,16 @@ class CameraPoseSource:
         self._latency_ms: deque[float] = deque(maxlen=history)
 
     # -- inputs (any thread) -------------------------------------------------------------
-    def submit(self, data: bytes, stamp: float, now: float | None = None) -> None:
-        """A compressed frame arrived (``stamp``: its header time, s). Returns at once."""
+    def submit(self, data: bytes, stamp: float, now: float | None = None,
+               ref: Any = None) -> None:
+        """A compressed frame arrived (``stamp``: its header time, s; ``now``: its arrival time,
+        default the clock's; ``ref``: handed back in its :class:`FrameResult`). Returns at once."""
         t = float(self._clock()) if now is None else float(now)
         with self._cond:
             self._received += 1
             if self._pending is not None:
                 self._superseded += 1
-            self._pending = (bytes(data), float(stamp), t, self._received)
+            self._pending = (bytes(data), float(stamp), t, self._received, ref)
             self._cond.notify()
 
     def command_sent(self, v: float, omega: float) -> None:
@@ -252,7 +259,7 @@ class CameraPoseSource:
             command = self._command
         if item is None:
             return None
-        data, stamp, received, seq = item
+        data, stamp, received, seq, ref = item
         t0 = time.perf_counter()
         frame = decode_jpeg(data)
         if frame is None:
@@ -291,7 +298,7 @@ class CameraPoseSource:
             if latency is not None:
                 self._latency_ms.append(1e3 * latency)
         result = FrameResult(seq, stamp, received, processed, estimate, d, phi, bool(accepted),
-                             latency, jpeg)
+                             latency, jpeg, ref)
         if self.on_result is not None:
             try:
                 self.on_result(result)
