@@ -34,7 +34,7 @@ def _segments_of_straight_lane(d: float, phi: float, g: LaneGeometry) -> GroundS
 
 
 def test_straight_votes_are_exact() -> None:
-    g = LaneGeometry()
+    g = LaneGeometry(other_lane=False)
     seg = _segments_of_straight_lane(0.03, 0.2, g)
     d, phi, w = votes(seg, g, LaneFilterConfig())
     k0 = list(g.curvatures).index(0.0)
@@ -90,7 +90,7 @@ def test_change_point_votes_refer_to_the_piece_under_the_robot() -> None:
     tr = Track.loop()
     joint = float(tr.s0[1])  # straight -> left curve of the right (outer) lane
     k_lane = float(tr.lane_pose(*tr.pose_at(joint + 0.1)).curvature)
-    g = LaneGeometry()
+    g = LaneGeometry(other_lane=False)
     for ahead in (0.1, 0.24):
         x, y, th = tr.pose_at(joint - ahead, 0.02, 0.1)
         truth = tr.lane_pose(x, y, th)
@@ -173,9 +173,9 @@ def test_geometry_files(tmp_path) -> None:
     j.write_text('{"lane_width": 0.22, "yellow_width": 0.026, "corner_radius": 0.2925}')
     g = LaneGeometry.load(j)
     off = 0.013 + 0.11  # half the yellow line plus half the lane
+    # right-hand traffic: left turns on the outer radius, right turns on the inner one
     np.testing.assert_allclose(sorted(g.curvatures),
-                               [-1 / (0.2925 - off), -1 / (0.2925 + off), 0.0,
-                                1 / (0.2925 + off), 1 / (0.2925 - off)])
+                               [-1 / (0.2925 - off), 0.0, 1 / (0.2925 + off)])
     t = tmp_path / "g.toml"
     t.write_text("lane_width = 0.2\ncurvatures = [0.0, 2.5]\n")
     assert LaneGeometry.load(t).curvatures == (0.0, 2.5)
@@ -189,3 +189,53 @@ def test_geometry_files(tmp_path) -> None:
     np.testing.assert_allclose(
         sorted(LaneGeometry.from_dict({"corner_radius": 0.30}).curvatures),
         sorted(LaneGeometry().curvatures), atol=0.01)
+
+
+def test_far_white_line_votes_for_the_true_pose() -> None:
+    # only the left lane's white line in view (as ahead in a tight right turn, the yellow
+    # worn off): with other_lane the white segments also vote as that far line, whose edges
+    # lie 1.5 W + yellow (+ white) left of the lane centre (independent: the road's
+    # cross-section); read as the near line they would put the robot off the grid
+    g = LaneGeometry()
+    W, wy, ww = g.lane_width, g.yellow_width, g.white_width
+    d, phi = -0.03, 0.15
+    R = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])
+    edges = [(1.5 * W + wy, WHITE, True), (1.5 * W + wy + ww, WHITE, False)]
+    pts, col, left = [], [], []
+    for y_e, c, pl in edges:
+        for s in (0.15, 0.2, 0.25, 0.3):
+            pts.append(np.array([[s, y_e - d], [s + 0.04, y_e - d]]) @ R.T)
+            col.append(c)
+            left.append(pl)
+    segs = GroundSegments(np.array(pts), np.array(col), np.array(left),
+                          np.full(len(pts), 5.0))  # 5 px of edge each
+    for other, expect in ((True, True), (False, False)):
+        f = HistogramLaneFilter(LaneGeometry(other_lane=other))
+        f.update(segs)
+        e = f.estimate()
+        right = e.known and abs(e.d - d) < 0.01 and abs(e.phi - phi) < 0.04
+        assert right is expect, (other, e)
+    with pytest.raises(ValueError, match="other_lane"):
+        LaneGeometry(other_lane="yes")  # type: ignore[arg-type]
+
+
+def test_segments_beyond_a_quarter_turn_do_not_vote_through_it() -> None:
+    # a straight entering a right quarter circle at 0.1 m ahead: segments on the straight
+    # after the curve (beyond a quarter turn) say nothing about that hypothesis
+    k = -5.46
+    r = 1 / abs(k)
+    lc = 0.1
+    # centre-line points: on the curve at turned angles 0.5 and 1.2 rad, and beyond at 2.0
+    ang = np.array([0.5, 1.2, 2.0])
+    P = np.column_stack([lc + r * np.sin(ang), -r * (1 - np.cos(ang))])
+    segs = GroundSegments(np.stack([P, P + np.array([0.001, 0.0])], axis=1),
+                          np.full(3, YELLOW), np.ones(3, bool), np.ones(3))
+    g = LaneGeometry(other_lane=False)
+    sf = SegmentFrame.build(segs, g, 2.0, 3.0)
+    from fepilot.perception.votes import ShapeTable
+    tab = ShapeTable(np.array([0.0]), np.array([k]), np.array([lc]), g.curve_angle)
+    _, _, _, use = tab.votes_in_range(sf, np.array([0]), ref=(0.0, 0.0))
+    # the turned angle is about the curve's centre (1.2 < pi/2 < 2.0)
+    assert use[0].tolist() == [True, True, False]
+    tab_inf = ShapeTable(np.array([0.0]), np.array([k]), np.array([lc]))
+    assert tab_inf.votes_in_range(sf, np.array([0]), ref=(0.0, 0.0))[3].all()

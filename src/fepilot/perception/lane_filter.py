@@ -188,7 +188,8 @@ class HistogramLaneFilter:
         self.shapes = RoadShapes(np.array(self.geometry.curvatures, dtype=np.float64), near,
                                  far, c.change_step, round(c.change_max / c.change_step),
                                  c.change_rate, c.shape_jump, c.shape_blur)
-        self._table = ShapeTable(self.shapes.k1, self.shapes.k2, self.shapes.lc)
+        self._table = ShapeTable(self.shapes.k1, self.shapes.k2, self.shapes.lc,
+                                 self.geometry.curve_angle)
         # fixed per-frame geometry: the grid's cell indices and the Gaussian kernels (as
         # cv2.GaussianBlur builds them, applied by the cheaper cv2.sepFilter2D)
         self._cols = np.broadcast_to(np.arange(self.n_phi, dtype=np.float64),
@@ -317,17 +318,20 @@ class HistogramLaneFilter:
         sh = self.shapes
         idx = sh.candidates(c.shape_prune, c.shape_coarse)
         mode = self.estimate()
-        d, phi, ok = self._table.votes(sf, idx, (mode.d, mode.phi))
+        d, phi, ok, use = self._table.votes_in_range(sf, idx, (mode.d, mode.phi))
         if self.informed:
             # evidence of each shape: how well its votes agree with the predicted belief
-            # (smoothed by the vote kernel); outliers are floored (robust mean log-likelihood)
+            # (smoothed by the vote kernel); outliers are floored (robust mean log-likelihood
+            # over the segments the hypothesis speaks about)
             b = _blur(self.belief, self._k_vote, self._k_vote)
             b *= 1.0 / max(float(b.max()), 1e-300)
             like = np.log(c.shape_floor + ok * self._lookup(b, d, phi))
-            ll = c.shape_gain * (like @ sf.weight) / total_w
+            wu = use * sf.weight  # (E, N)
+            ll = c.shape_gain * (like * wu).sum(axis=1) / np.maximum(wu.sum(axis=1),
+                                                                      1e-9 * total_w)
             k = sh.update(idx, ll)
             pos = int(np.flatnonzero(idx == k)[0])
-            w = ok[pos : pos + 1] * sf.weight  # (1, N)
+            w = (ok & use)[pos : pos + 1] * sf.weight  # (1, N)
             hist = self._splat(d[pos : pos + 1], phi[pos : pos + 1], w)[0]
         else:
             # nothing known yet: the pure piece whose votes are the most consistent

@@ -48,10 +48,24 @@ class LaneGeometry:
         not need them).
     curvatures : tuple of float
         Curvatures of the right-lane centre line the road is made of, 1/m (left turns
-        positive). The default holds the paper's loop: straights (0), the outer lane of its
-        0.30 m corners (1 / 0.417 m = 2.4) and the inner lane (1 / 0.183 m = 5.46), both
-        turning directions. Straights and curves alternate: a straight may turn into any
-        curve, a curve into a straight.
+        positive). The robot drives in the right lane (right-hand traffic), so a left turn
+        is always the outer lane of its corner and a right turn the inner one: the default,
+        for the paper's 0.30 m corners (and, within 0.3 1/m, Duckietown's 0.2925 m tiles),
+        is straights (0), left turns 1 / 0.417 m = 2.4 and right turns -1 / 0.183 m = -5.46.
+        (A right turn on the outer radius or a left turn on the inner one cannot occur, and
+        leaving them out removes the heading / curvature ambiguity they would add.)
+        Straights and curves alternate: a straight may turn into any curve, a curve into a
+        straight.
+    curve_angle : float
+        How far a curve turns, rad (quarter circles: pi / 2, as Duckietown's tiles and the
+        paper's loop); ``inf``: unknown. A curve seen entering ahead then ends that far on,
+        so a segment beyond its end (the straight after a short inner-lane curve) does not
+        vote through the curve.
+    other_lane : bool
+        The road has a left lane whose white outer line may be in view (it is, ahead, in a
+        tight right turn, where the robot's own white line is out of view): every white
+        segment then also votes as an edge of that far line (``edge_offsets`` row 2), so a
+        frame that shows only the far white line is not read as the near one.
     """
 
     lane_width: float = 0.21
@@ -59,7 +73,9 @@ class LaneGeometry:
     yellow_width: float = 0.024
     dash_on: float = 0.1
     dash_off: float = 0.1
-    curvatures: tuple[float, ...] = (-5.46, -2.4, 0.0, 2.4, 5.46)
+    curvatures: tuple[float, ...] = (-5.46, 0.0, 2.4)
+    curve_angle: float = math.pi / 2
+    other_lane: bool = True
 
     def __post_init__(self) -> None:
         for name in ("lane_width", "white_width", "yellow_width", "dash_on", "dash_off"):
@@ -70,6 +86,12 @@ class LaneGeometry:
             raise ValueError("LaneGeometry.curvatures must be a non-empty list of numbers")
         if len(set(self.curvatures)) != len(self.curvatures):
             raise ValueError("LaneGeometry.curvatures must not repeat a value")
+        if not isinstance(self.other_lane, bool):
+            raise ValueError(f"LaneGeometry.other_lane must be true or false, got "
+                             f"{self.other_lane!r}")
+        if math.isnan(self.curve_angle) or self.curve_angle <= 0:
+            raise ValueError(f"LaneGeometry.curve_angle must be positive (inf: unknown), got "
+                             f"{self.curve_angle!r}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LaneGeometry:
@@ -77,8 +99,9 @@ class LaneGeometry:
 
         Instead of ``curvatures`` the mapping may give ``corner_radius``: the radius of the
         road's centre line (the yellow line) in its quarter-circle corners, m (Duckietown
-        tiles: 0.2925). The right lane's centre then turns on radii R +- (yellow_width / 2 +
-        lane_width / 2) (outer and inner lane), both directions, plus straights.
+        tiles: 0.2925). The right lane's centre then turns left on radius R + (yellow_width / 2
+        + lane_width / 2) (the outer lane) and right on R - (...) (the inner lane), plus
+        straights.
         """
         data = dict(data)
         radius = data.pop("corner_radius", None)
@@ -92,7 +115,7 @@ class LaneGeometry:
                 raise ValueError(f"LaneGeometry.corner_radius must exceed {off:.3f} m "
                                  f"(half the lane plus half the yellow line), got {radius!r}")
             k_out, k_in = 1.0 / (r + off), 1.0 / (r - off)
-            data["curvatures"] = (-k_in, -k_out, 0.0, k_out, k_in)
+            data["curvatures"] = (-k_in, 0.0, k_out)
         out: LaneGeometry = from_dict(cls, data)
         return out
 
@@ -129,12 +152,15 @@ class LaneGeometry:
     def edge_offsets(self) -> FloatArray:
         """Lateral position (m, left of the right-lane centre) of the edge a segment lies on.
 
-        Indexed ``[color, paint_left]``: white/yellow, paint on the segment's right/left.
+        Indexed ``[line, paint_left]``: white, yellow, the other lane's white line (row 2),
+        paint on the segment's right/left.
         """
         W, ww, wy = self.lane_width, self.white_width, self.yellow_width
+        far = 1.5 * W + wy  # inner edge of the left lane's white line
         return np.array([
             [-0.5 * W, -0.5 * W - ww],  # white: inner (left) edge, outer (right) edge
             [0.5 * W + wy, 0.5 * W],  # yellow: left edge, right edge
+            [far + ww, far],  # the other lane's white: outer (left) edge, inner (right) edge
         ])
 
 
@@ -198,6 +224,12 @@ class SegmentFrame:
         ``range_scale``: weights fall off as exp(-r / range_scale) with the distance r of the
         segment's middle (nearer ground is measured more precisely).
         """
+        if geometry.other_lane:  # white segments vote as either white line (mixture)
+            w_idx = np.flatnonzero(segs.color == 0)
+            segs = GroundSegments(np.concatenate([segs.points, segs.points[w_idx]]),
+                                  np.concatenate([segs.color, np.full(len(w_idx), 2)]),
+                                  np.concatenate([segs.paint_left, segs.paint_left[w_idx]]),
+                                  np.concatenate([segs.weight, segs.weight[w_idx]]))
         p, q = segs.points[:, 0], segs.points[:, 1]
         t = q - p
         # orient forward and normalize
@@ -230,8 +262,10 @@ class ShapeTable:
     edge circle's centre C, 1 / k and sign(k).
     """
 
-    def __init__(self, k1: FloatArray, k2: FloatArray, lc: FloatArray) -> None:
+    def __init__(self, k1: FloatArray, k2: FloatArray, lc: FloatArray,
+                 curve_angle: float = math.inf) -> None:
         self.k1, self.k2, self.lc = (np.asarray(a, np.float64) for a in (k1, k2, lc))
+        self.curve_angle = float(curve_angle)
         self.pieces, self.first = np.unique(self.k1, return_inverse=True)
         U = len(self.pieces)
         self.change = np.isfinite(self.lc)
@@ -252,6 +286,7 @@ class ShapeTable:
         self.line_ok = nuy > 1e-6
         self.cos_h0 = np.where(self.line_ok, nuy, 1e-6)
         self.cx, self.cy = p0x + nux / ks, p0y + nuy / ks  # arc: centre C = P0 + nu / k
+        self._p0x, self._p0y = p0x, p0y
         self.inv_k, self.sign_k = 1.0 / ks, np.sign(ks)
 
     def votes(self, sf: SegmentFrame, idx: NDArray[np.int64],
@@ -261,14 +296,26 @@ class ShapeTable:
 
         Which piece a segment lies on is decided from its position along the lane seen from
         ``ref`` = (d, phi) (the predicted pose) when given, else from its own first-piece vote.
+        A segment beyond the end of an entered curve (``votes_in_range``) is not valid.
         """
+        d, phi, ok, use = self.votes_in_range(sf, idx, ref)
+        return d, phi, ok & use
+
+    def votes_in_range(self, sf: SegmentFrame, idx: NDArray[np.int64],
+                       ref: tuple[float, float] | None = None
+                       ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
+        """As ``votes``, plus ``use`` (E, N): False for the segments that lie beyond the end
+        of the curve a hypothesis enters (``curve_angle`` after its change point, seen from
+        ``ref``): the hypothesis says nothing about them, so they count neither for nor
+        against it."""
         U = len(self.pieces)
         d1u, phi1u, ok1u = self._eval(sf, np.arange(U))
         rows = self.first[idx]
         d, phi, ok = d1u[rows], phi1u[rows], ok1u[rows]
+        use = np.ones(d.shape, bool)
         pos = np.flatnonzero(self.change[idx])
         if len(pos) == 0:
-            return d, phi, ok
+            return d, phi, ok, use
         h = idx[pos]
         d2, phi2, ok2 = self._eval(sf, U + h)
         if ref is None:
@@ -281,7 +328,22 @@ class ShapeTable:
         d[pos] = np.where(on1, d[pos], d2)
         phi[pos] = np.where(on1, phi[pos], phi2)
         ok[pos] = np.where(on1, ok[pos], ok2)
-        return d, phi, ok
+        if ref is not None and math.isfinite(self.curve_angle):
+            enter = np.flatnonzero(~self.line[U + h])  # hypotheses whose second piece is a curve
+            if len(enter):
+                r = U + h[enter]
+                # angle the curve has turned at each segment's foot point, about its centre C
+                c, s_ = math.cos(ref[1]), math.sin(ref[1])
+                qx = c * sf.m[:, 0] - s_ * sf.m[:, 1]
+                qy = ref[0] + s_ * sf.m[:, 0] + c * sf.m[:, 1]
+                cx, cy = self.cx[r][:, None], self.cy[r][:, None]
+                v0x, v0y = self._p0x[r][:, None] - cx, self._p0y[r][:, None] - cy  # P0 - C
+                vx, vy = qx - cx, qy - cy
+                turned = np.arctan2(v0x * vy - v0y * vx, v0x * vx + v0y * vy) * \
+                    self.sign_k[r][:, None]
+                beyond = ~on1[enter] & (turned > self.curve_angle)
+                use[pos[enter]] = ~beyond
+        return d, phi, ok, use
 
     def _eval(self, sf: SegmentFrame, rows: NDArray[np.int64]
               ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
@@ -337,9 +399,9 @@ def arc_position(d: FloatArray, phi: FloatArray, m: FloatArray, k: FloatArray) -
 
 
 def shape_votes(sf: SegmentFrame, k1: FloatArray, k2: FloatArray, lc: FloatArray,
-                ref: tuple[float, float] | None = None
+                ref: tuple[float, float] | None = None, curve_angle: float = math.inf
                 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """Votes (d, phi) and validity, (H, N), of the segments under shape hypotheses (H,) each:
     curvature k1 up to arc length lc ahead (``inf``: no change), k2 beyond (see
     ``ShapeTable.votes``; a filter keeps its table instead of rebuilding it per frame)."""
-    return ShapeTable(k1, k2, lc).votes(sf, np.arange(len(k1)), ref)
+    return ShapeTable(k1, k2, lc, curve_angle).votes(sf, np.arange(len(k1)), ref)
