@@ -273,9 +273,9 @@ class LineDetector:
         return hit[:n].astype(np.float64) - hit[n:]  # +1, -1 or 0 (ambiguous)
 
 
-def _hist_percentile(hist: NDArray[np.float32], q: float) -> float:
+def _hist_percentile(hist: NDArray[Any], q: float) -> float:
     """The q-th percentile of the values counted by a 256-bin histogram (0 if empty)."""
     total = float(hist.sum())
     if total <= 0:
         return 0.0
-    return float(min(np.searchsorted(np.cumsum(hist), q / 100.0 * total), 255))
+    return float(min(int(np.searchsorted(np.cumsum(hist), q / 100.0 * total)), 255))
