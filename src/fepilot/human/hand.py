@@ -263,7 +263,7 @@ def hand_problems(
     * the palm length |0 -> 9| is at least ``min_palm`` (input units);
     * the index and little-finger metacarpals |0 -> 5|, |0 -> 17| are 0.6-1.6 palm lengths
       (about 1.0 and 0.9 on real hands) and the knuckles run index, middle, ring, little
-      across the palm (middle and ring knuckles on the same side as on a hand);
+      across the palm (to within 0.05 palm lengths);
     * no phalanx is longer than 1.2 palm lengths (real ones: 0.1-0.7);
     * with ``size = (width, height)``, no landmark lies more than ``margin`` palm lengths
       outside the image.
@@ -287,7 +287,7 @@ def hand_problems(
         if not 0.6 <= r <= 1.6:
             out.append(f"metacarpal 0-{k} is {r:.2f} palm lengths")
     x = L[[INDEX_MCP, MIDDLE_MCP, RING_MCP, PINKY_MCP], 0]
-    if not (x[0] > x[2] and x[1] > x[3]):
+    if np.any(np.diff(x) > 0.05):  # index, middle, ring, little from the thumb side
         out.append("knuckles out of order across the palm")
     bones = np.linalg.norm(L[_PHALANGES[:, 0]] - L[_PHALANGES[:, 1]], axis=-1)
     if np.max(bones) > 1.2:
