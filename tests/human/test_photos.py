@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from fepilot.human.detection import FALLBACK_PASSES
 from fepilot.human.gestures import GestureConfig, GestureReading, GestureRecognizer
 from fepilot.human.mapping import GestureMapping
 from fepilot.rover.preferences import Preference
@@ -134,6 +135,21 @@ def test_fallback_finds_what_the_first_pass_misses() -> None:
             assert full.detector.detect(img).points is None
 
 
+@pytest.mark.parametrize("name", sorted(FALLBACK_PASSES))
+def test_every_pass_maps_the_hand_back_onto_the_frame(name: str) -> None:
+    """Each pass looks at a changed image; its landmarks, mapped back, lie where the first
+    pass puts them (within 0.15 palm lengths), with the same handedness."""
+    img = cv2.imread(str(HANDS / "hagrid_palm.jpg"))
+    with GestureRecognizer(GestureConfig(fallback=(name,)), static_image_mode=True) as rec:
+        first = rec.detector.detect(img)
+        again = rec.detector.look_again(img)
+    assert first.points is not None and again.points is not None and again.source == name
+    palm = np.linalg.norm(first.points[9, :2] - first.points[0, :2])
+    err = np.linalg.norm(again.points[:, :2] - first.points[:, :2], axis=1) / palm
+    assert err.max() < 0.15
+    assert again.handedness == first.handedness
+
+
 def test_video_mode_falls_back_one_pass_a_frame_and_keeps_the_hand() -> None:
     img = cv2.imread(str(HANDS2 / "asl_I26_pinky.jpg"))  # the first pass misses this hand
     with GestureRecognizer() as rec:
@@ -175,8 +191,8 @@ def test_config_from_dict_rejects_unknown_keys() -> None:
         GestureConfig.from_dict({"colour": "red"})
     with pytest.raises(ValueError):
         GestureConfig(min_score=1.5)
-    with pytest.raises(ValueError, match="mirror"):
-        GestureConfig(fallback=("mirror",))
+    with pytest.raises(ValueError, match="blur"):
+        GestureConfig(fallback=("blur",))
     with pytest.raises(ValueError):
         GestureConfig(fallback="downscale")  # type: ignore[arg-type]
     with pytest.raises(ValueError):

@@ -70,8 +70,9 @@ def _images(args: argparse.Namespace) -> int:
                 print(json.dumps({"file": name, **r.to_json()}), flush=True)
             else:
                 bits = "".join(map(str, r.fingers.as_bits())) if r.fingers else "-----"
+                via = f" via={r.source}" if r.source else ""
                 print(f"{name}: hand={'yes' if r.hand else 'no'} {r.handedness or '-'} "
-                      f"fingers={bits} command={r.command.value}", flush=True)
+                      f"fingers={bits} command={r.command.value}{via}", flush=True)
     return rc
 
 

@@ -9,16 +9,19 @@ frame. The changes, each a name in ``GestureConfig.fallback``:
   ``downscale_px``. MediaPipe resizes every frame to its 192 x 192 palm-detector input by
   plain interpolation; on large or detailed frames that aliases, and a smoothed copy is found.
 * ``"low_threshold"``: the same frame, with the fallback graph's lower thresholds.
-* ``"swap_channels"``: red and blue exchanged. The palm detector leans on skin colour; against
-  a skin-coloured background (a wooden floor) a grey or cold-lit hand is not found, and with
-  the channels exchanged the background no longer looks like skin.
+* ``"swap_channels"``: red and blue exchanged. MediaPipe's palm detector depends on colour: on
+  the photo of a grey-looking hand on a wooden, skin-coloured floor it finds nothing in the
+  true colours (nor in grey), and finds the hand once red and blue are exchanged.
 
-A still image tries them in this order until one finds a hand. In video mode a frame without
-a hand tries one of them (the one that last worked first, else the next in turn), so a frame
-costs at most two detections. Every candidate must pass :func:`~fepilot.human.hand.hand_problems`
-(palm at least ``min_palm_px`` long, hand proportions, landmarks inside the image) and have a
-handedness score of at least ``min_score``; a fallback candidate needs
-``max(min_score, fallback_min_score)``, since its thresholds are lower.
+Two more, ``"mirror"`` (the frame flipped left-right) and ``"pad"`` (a black border), can be
+configured; on the photo sets they found no hand that the three above miss (docs/operator.md).
+A still image tries the configured passes in order until one finds a hand. In video mode a
+frame without a hand tries one of them (the one that last worked first, else the next in
+turn), so a frame costs at most two detections. Every candidate must pass
+:func:`~fepilot.human.hand.hand_problems` (palm at least ``min_palm_px`` long, hand
+proportions, landmarks inside the image) and have a handedness score of at least
+``min_score``; a fallback candidate needs ``max(min_score, fallback_min_score)``, since its
+thresholds are lower.
 """
 
 from __future__ import annotations
@@ -38,29 +41,58 @@ if TYPE_CHECKING:
 __all__ = ["FALLBACK_PASSES", "Detection", "HandDetector"]
 
 
-def _downscale(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> NDArray[Any]:
+#: A pass's view of the frame: the RGB image MediaPipe looks at, and the map from landmarks in
+#: that image's pixels (N, 3) back to the frame's pixels; ``True`` when the view is mirrored
+#: (MediaPipe's handedness label then flips).
+View = tuple[NDArray[Any], Callable[[NDArray[np.float64]], NDArray[np.float64]], bool]
+
+
+def _same(pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    return pts
+
+
+def _downscale(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> View:
     import cv2
 
     s = long_side / max(rgb.shape[:2])
     if s >= 1.0:
-        return rgb
-    return cv2.resize(rgb, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        return rgb, _same, False
+    small = cv2.resize(rgb, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    k = np.array([rgb.shape[1] / small.shape[1], rgb.shape[0] / small.shape[0],
+                  rgb.shape[1] / small.shape[1]])
+    return small, lambda pts: pts * k, False
 
 
-def _low_threshold(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> NDArray[Any]:
-    return rgb
+def _low_threshold(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> View:
+    return rgb, _same, False
 
 
-def _swap_channels(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> NDArray[Any]:
-    return bgr  # OpenCV's BGR read as RGB: red and blue exchanged
+def _swap_channels(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> View:
+    return bgr, _same, False  # OpenCV's BGR read as RGB: red and blue exchanged
 
 
-#: Fallback passes: name -> (frame BGR, frame RGB, downscale_px) -> the RGB image to look at.
-#: None of them crops or pads, so MediaPipe's normalized landmarks map back unchanged.
-FALLBACK_PASSES: dict[str, Callable[[NDArray[Any], NDArray[Any], int], NDArray[Any]]] = {
+def _mirror(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> View:
+    w = rgb.shape[1]
+    return rgb[:, ::-1], lambda pts: pts * np.array([-1.0, 1.0, 1.0]) + np.array([w, 0, 0]), True
+
+
+def _pad(bgr: NDArray[Any], rgb: NDArray[Any], long_side: int) -> View:
+    import cv2
+
+    p = max(rgb.shape[:2]) // 4
+    padded = cv2.copyMakeBorder(rgb, p, p, p, p, cv2.BORDER_CONSTANT, value=(0, 0, 0))
+    return padded, lambda pts: pts - np.array([p, p, 0.0]), False
+
+
+#: Fallback passes: name -> (frame BGR, frame RGB, downscale_px) -> View. The default uses the
+#: first three; ``"mirror"`` (the frame flipped left-right) and ``"pad"`` (a black border a
+#: quarter of the long side wide) were measured and left out (docs/operator.md).
+FALLBACK_PASSES: dict[str, Callable[[NDArray[Any], NDArray[Any], int], View]] = {
     "downscale": _downscale,
     "low_threshold": _low_threshold,
     "swap_channels": _swap_channels,
+    "mirror": _mirror,
+    "pad": _pad,
 }
 
 
@@ -89,13 +121,19 @@ class Detection:
     rejected: tuple[str, ...] = ()
 
 
-def _candidate(res: Any, w: int, h: int) -> tuple[NDArray[np.float64], str, float] | None:
+_FLIP = {"Left": "Right", "Right": "Left"}
+
+
+def _candidate(res: Any, view: View) -> tuple[NDArray[np.float64], str, float] | None:
     if not res.multi_hand_landmarks:
         return None
+    image, to_frame, mirrored = view
+    h, w = image.shape[:2]
     lms = res.multi_hand_landmarks[0].landmark
-    pts = np.array([[p.x * w, p.y * h, p.z * w] for p in lms], dtype=np.float64)
+    pts = to_frame(np.array([[p.x * w, p.y * h, p.z * w] for p in lms], dtype=np.float64))
     cls = res.multi_handedness[0].classification[0]
-    return pts, str(cls.label), float(cls.score)
+    label = str(cls.label)
+    return pts, _FLIP.get(label, label) if mirrored else label, float(cls.score)
 
 
 class HandDetector:
@@ -124,9 +162,9 @@ class HandDetector:
             min_detection_confidence=thr, min_tracking_confidence=thr)
         self._turn = 0  # video mode: the fallback pass to try next
 
-    def _look(self, graph: Any, image: NDArray[Any], w: int, h: int, name: str,
+    def _look(self, graph: Any, view: View, w: int, h: int, name: str,
               min_score: float, rejected: list[str]) -> Detection | None:
-        cand = _candidate(graph.process(np.ascontiguousarray(image)), w, h)
+        cand = _candidate(graph.process(np.ascontiguousarray(view[0])), view)
         if cand is None:
             return None
         pts, label, score = cand
@@ -163,16 +201,16 @@ class HandDetector:
         h, w = frame_bgr.shape[:2]
         rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
         rejected: list[str] = []
-        best = self._look(self._first, rgb, w, h, "first", self.config.min_score, rejected)
+        best = self._look(self._first, (rgb, _same, False), w, h, "first",
+                          self.config.min_score, rejected)
         if best is not None and best.points is not None:
             return best
         names = self.config.fallback
         if self._second is not None:
             order = names if self.static_image_mode else (names[self._turn % len(names)],)
             for name in order:
-                image = FALLBACK_PASSES[name](frame_bgr, rgb, self.config.downscale_px)
-                got = self._look(self._second, image, w, h, name, self._fallback_score,
-                                 rejected)
+                view = FALLBACK_PASSES[name](frame_bgr, rgb, self.config.downscale_px)
+                got = self._look(self._second, view, w, h, name, self._fallback_score, rejected)
                 if got is not None and got.points is not None:
                     return Detection(got.points, got.handedness, got.score, got.source,
                                      tuple(rejected))
