@@ -215,20 +215,74 @@ class CameraCalibration:
         return any(c != 0.0 for c in self.distortion)
 
     # ------------------------------------------------------------------ mappings
-    def rectify(self, uv: FloatArray) -> FloatArray:
-        """Raw pixel coordinates (N, 2) -> rectified pixel coordinates (N, 2)."""
+    def rectify(self, uv: FloatArray, exact: bool = False) -> FloatArray:
+        """Raw pixel coordinates (N, 2) -> rectified pixel coordinates (N, 2).
+
+        By default OpenCV's ``undistortPoints`` (a fixed number of iterations: off by about
+        0.3 px in the corners of the default camera, and far off for strong wide-angle
+        distortion). ``exact=True`` inverts the lens model to 1e-9 px where it is invertible
+        (beyond its first radial fold-over a point has no preimage and comes back as NaN).
+        """
         uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         if not self.has_distortion or len(uv) == 0:
             return uv.copy()
+        if exact:
+            return self._rectify_exact(uv)
         out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.D, P=self.K)
         return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
-    def image_to_ground(self, uv: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    def _distort(self, x: FloatArray, y: FloatArray
+                 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """OpenCV's lens model on normalized coordinates: distorted (xd, yd) of undistorted
+        (x, y), and the Jacobian's entries d xd/dx, d xd/dy (= d yd/dx), d yd/dy."""
+        c = np.zeros(8)
+        c[: len(self.distortion)] = self.distortion
+        k1, k2, p1, p2, k3, k4, k5, k6 = c
+        r2 = x * x + y * y
+        num, den = 1 + r2 * (k1 + r2 * (k2 + r2 * k3)), 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        dnum, dden = k1 + r2 * (2 * k2 + 3 * k3 * r2), k4 + r2 * (2 * k5 + 3 * k6 * r2)
+        R = num / den
+        dR = (dnum * den - num * dden) / (den * den)  # dR / d(r^2)
+        xd = x * R + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * R + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        cross = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y
+        return (xd, yd, R + 2 * x * x * dR + 2 * p1 * y + 6 * p2 * x, cross,
+                R + 2 * y * y * dR + 6 * p1 * y + 2 * p2 * x)
+
+    def _rectify_exact(self, uv: FloatArray) -> FloatArray:
+        K = self.K
+        yd = (uv[:, 1] - K[1, 2]) / K[1, 1]
+        xd = (uv[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+        # the radial part first: r_d = g(r_u), tabulated up to g's first maximum (monotonic)
+        r = np.linspace(0.0, 10.0, 20001)
+        g = np.abs(self._distort(r, np.zeros_like(r))[0])
+        fold = np.flatnonzero(np.diff(g) <= 0)
+        end = int(fold[0]) + 1 if len(fold) else len(r)
+        r, g = r[:end], g[:end]
+        rd = np.hypot(xd, yd)
+        scale = np.interp(rd, g, r) / np.maximum(rd, 1e-12)
+        x, y = xd * scale, yd * scale
+        for _ in range(4):  # Newton on the full model (radial + tangential), 2 x 2 per point
+            fx, fy, a, b, d = self._distort(x, y)
+            fx, fy = fx - xd, fy - yd
+            det = a * d - b * b
+            det = np.where(np.abs(det) > 1e-12, det, 1e-12)
+            x, y = x - (d * fx - b * fy) / det, y - (a * fy - b * fx) / det
+        fx, fy = self._distort(x, y)[:2]
+        resid = np.hypot(fx - xd, fy - yd) * K[0, 0]
+        bad = (rd >= g[-1]) | ~(resid < 1e-6) | (np.hypot(x, y) > r[-1])
+        out = np.column_stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]])
+        out[bad] = np.nan
+        return out
+
+    def image_to_ground(self, uv: FloatArray, exact: bool = False
+                        ) -> tuple[FloatArray, NDArray[np.bool_]]:
         """Raw pixels (N, 2) -> ground points (N, 2) in the robot frame, and a validity mask.
 
-        A point is invalid when its ray does not meet the floor in front of the camera.
+        A point is invalid when its ray does not meet the floor in front of the camera (or,
+        with ``exact``, when the lens model has no preimage for it; see ``rectify``).
         """
-        r = self.rectify(uv)
+        r = self.rectify(uv, exact)
         p = np.column_stack([r, np.ones(len(r))]) @ self.H.T  # [X, Y, w] ~ H [u, v, 1]
         w = p[:, 2]
         ok = w * self._floor_sign > 1e-12  # H has an arbitrary scale: orient by the floor side
@@ -261,6 +315,47 @@ class CameraCalibration:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for logs)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def to_duckietown(self, directory: str | Path, robot: str = "default") -> tuple[Path, Path]:
+        """Write Duckietown's ``camera_intrinsic/<robot>.yaml`` and ``camera_extrinsic/...``.
+
+        The files are what ``load(directory, robot)`` reads back (every number written
+        exactly, as Python's shortest round-trip repr): ROS camera_info keys for the
+        intrinsics (``rectification_matrix`` the identity, ``projection_matrix`` [K | 0]) and
+        the ``homography`` for the extrinsics. Existing files of that robot are replaced.
+
+        Returns
+        -------
+        (Path, Path)
+            The intrinsic and the extrinsic file.
+        """
+        if not robot or any(c in robot for c in "/\\") or robot.startswith("."):
+            raise ValueError(f"robot must be a plain file name, got {robot!r}")
+        root = Path(directory)
+        intr = root / "camera_intrinsic" / f"{robot}.yaml"
+        extr = root / "camera_extrinsic" / f"{robot}.yaml"
+        intr.parent.mkdir(parents=True, exist_ok=True)
+        extr.parent.mkdir(parents=True, exist_ok=True)
+
+        def data(values: tuple[float, ...] | list[float]) -> str:
+            return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+        P = np.column_stack([self.K, np.zeros(3)]).ravel().tolist()
+        model = "rational_polynomial" if len(self.distortion) == 8 else "plumb_bob"
+        intr.write_text(
+            f"image_width: {self.width}\n"
+            f"image_height: {self.height}\n"
+            f"camera_name: /{robot}/camera_node\n"
+            f"camera_matrix:\n  rows: 3\n  cols: 3\n  data: {data(self.camera_matrix)}\n"
+            f"distortion_model: {model}\n"
+            f"distortion_coefficients:\n  rows: 1\n  cols: {len(self.distortion)}\n"
+            f"  data: {data(self.distortion)}\n"
+            f"rectification_matrix:\n  rows: 3\n  cols: 3\n"
+            f"  data: {data([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])}\n"
+            f"projection_matrix:\n  rows: 3\n  cols: 4\n  data: {data(P)}\n",
+            encoding="utf-8")
+        extr.write_text(f"homography: {data(self.homography)}\n", encoding="utf-8")
+        return intr, extr
 
 
 

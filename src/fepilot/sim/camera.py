@@ -7,8 +7,9 @@ image -> ground homography), which gives its ground point in the robot frame; a 
 one affine map of those points to texture coordinates and one ``cv2.remap`` (the near rows,
 where the texture is magnified at least 2x, from a half-resolution grid upsampled bilinearly:
 ``Appearance.half_res_near``). Pixels whose ray misses the floor, or meets it beyond
-``max_range``, show the background (a wall). Lighting
-(gain, colour cast, offset), blur and sensor noise are applied afterwards.
+``max_range``, show the background (a wall: a vertical gradient, or any panorama that turns
+with the robot). Lighting (gain, colour cast, offset), blur and sensor noise are applied
+afterwards. ``fepilot.sim.randomize`` builds randomized worlds on this renderer.
 """
 
 from __future__ import annotations
@@ -154,7 +155,10 @@ class Effects:
 
 
 @dataclass
-class _Texture:
+class Texture:
+    """A top-down BGR floor image: row 0 at world y = ``y1``, column 0 at world x = ``x0``,
+    ``Appearance.texture_res`` metres per pixel, y up (rows go down)."""
+
     image: NDArray[np.uint8]
     x0: float
     y1: float
@@ -178,6 +182,14 @@ class Camera:
     appearance : Appearance, optional
     effects : Effects, optional
         Lighting / blur / noise ranges (default ``Effects()``).
+    background : ndarray (H, P, 3) uint8, optional
+        What the pixels that do not see the floor show, instead of the wall gradient: a
+        panorama of P >= W columns over 360 degrees of heading (P = W: fixed in the image),
+        read from column ``round(-theta P / 2 pi) mod P`` on (so it turns with the robot).
+    exact_distortion : bool
+        Invert the lens model exactly (``CameraCalibration.rectify(exact=True)``) when
+        casting the rays; needed for strong wide-angle distortion. Default: OpenCV's
+        iterative inverse, as before.
     """
 
     NOISE_BANK = 4
@@ -188,15 +200,20 @@ class Camera:
         calibration: CameraCalibration | None = None,
         appearance: Appearance | None = None,
         effects: Effects | None = None,
+        *,
+        background: NDArray[np.uint8] | None = None,
+        exact_distortion: bool = False,
     ) -> None:
         self.calibration = calibration or CameraCalibration.default()
+        self.exact_distortion = bool(exact_distortion)
         self.appearance = appearance or Appearance()
         self.effects = effects if effects is not None else Effects()
         cal, app = self.calibration, self.appearance
         W, H = cal.width, cal.height
         self.shape = (H, W, 3)
         uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        g, ok = cal.image_to_ground(np.column_stack([uu.ravel(), vv.ravel()]))
+        g, ok = cal.image_to_ground(np.column_stack([uu.ravel(), vv.ravel()]),
+                                    self.exact_distortion)
         ok &= np.hypot(g[:, 0], g[:, 1]) <= app.max_range
         ok = ok.reshape(H, W)
         rows = np.flatnonzero(ok.any(axis=1))
@@ -217,13 +234,36 @@ class Camera:
         # background pixels of the full-resolution rows, as a cv2.copyTo mask
         self._sky_mask = np.where(ok_b[: self._rs], 0, 255).astype(np.uint8)
         self._wall_block = np.ascontiguousarray(self._wall[self._r0 : self._r0 + self._rs])
+        self._pano: NDArray[np.uint8] | None = None
+        if background is not None:
+            self.set_background(background)
         rng = np.random.default_rng(app.seed)
         # unit-variance noise as uint8 (128 + 32 z, |z| <= 4), cropped at random offsets per
         # frame: adding two uint8 images is OpenCV's fast path
         z = rng.standard_normal((self.NOISE_BANK, H + 16, W + 16, 3))
         self._noise = np.clip(np.rint(128.0 + self.NOISE_SCALE * z), 0, 255).astype(np.uint8)
-        self._texture: tuple[Any, _Texture] | None = None
+        self._texture: tuple[Any, Texture] | None = None
         self._levels = np.arange(256, dtype=np.float64)[:, None]  # grey levels, (256, 1)
+
+    @property
+    def horizon_row(self) -> int:
+        """The first image row with a pixel that sees the floor within ``max_range``."""
+        return self._r0
+
+    def set_background(self, background: NDArray[np.uint8] | None) -> None:
+        """Show ``background`` (see the class docstring) where no floor is seen; None: the
+        appearance's wall gradient."""
+        if background is None:
+            self._pano = None
+            return
+        H, W = self.shape[:2]
+        bg = np.asarray(background)
+        if bg.dtype != np.uint8 or bg.ndim != 3 or bg.shape[0] != H or bg.shape[2] != 3 \
+                or bg.shape[1] < W:
+            raise ValueError(f"Camera background must be a ({H}, P >= {W}, 3) uint8 image, "
+                             f"got {bg.dtype} {bg.shape}")
+        # the panorama plus its first W columns again, so that any window is one slice
+        self._pano = np.ascontiguousarray(np.concatenate([bg, bg[:, :W]], axis=1))
 
     def _near_grid(self, g: NDArray[np.float64], ok: NDArray[np.bool_]
                    ) -> tuple[int, NDArray[np.float32], NDArray[np.float32]] | None:
@@ -244,20 +284,26 @@ class Camera:
         # sample j covers pixels base + 2j, base + 2j + 1: its centre is at base + 2j + 0.5
         uu, vv = np.meshgrid(2.0 * np.arange(nw) - 1.5,
                              2.0 * np.arange(nh) + (self._r0 + rs - 1.5))
-        gh, okh = self.calibration.image_to_ground(np.column_stack([uu.ravel(), vv.ravel()]))
+        gh, okh = self.calibration.image_to_ground(np.column_stack([uu.ravel(), vv.ravel()]),
+                                                   self.exact_distortion)
         if not okh.all():
             return None
         gh = gh.reshape(nh, nw, 2).astype(np.float32)
         return rs, np.ascontiguousarray(gh[..., 0]), np.ascontiguousarray(gh[..., 1])
 
     # ------------------------------------------------------------------ texture
-    def texture(self, track: TrackLike) -> _Texture:
+    def texture(self, track: TrackLike) -> Texture:
         """The top-down texture of ``track`` (built on first use, then cached)."""
         if self._texture is not None and self._texture[0] is track:
             return self._texture[1]
         tex = build_texture(track, self.appearance)
         self._texture = (track, tex)
         return tex
+
+    def set_texture(self, track: TrackLike, texture: Texture) -> None:
+        """Render ``track`` (this very object) with ``texture`` instead of ``build_texture``'s;
+        its resolution must be ``appearance.texture_res``."""
+        self._texture = (track, texture)
 
     # ------------------------------------------------------------------ rendering
     def render(
@@ -285,7 +331,14 @@ class Camera:
         ax, bx, cx = c / res, -s / res, (x - tex.x0) / res - 0.5
         ay, by, cy = -s / res, -c / res, (tex.y1 - y) / res - 0.5
         out = np.empty(self.shape, np.uint8)
-        out[: self._r0] = self._wall[: self._r0]
+        if self._pano is None:
+            wall, wall_block = self._wall, self._wall_block
+        else:  # the panorama's window at this heading
+            P = self._pano.shape[1] - self.shape[1]
+            off = round(-theta * P / (2.0 * math.pi)) % P
+            wall = self._pano[:, off : off + self.shape[1]]
+            wall_block = wall[self._r0 : self._r0 + self._rs]
+        out[: self._r0] = wall[: self._r0]
         fl = self.appearance.floor
         border = (fl[0], fl[1], fl[2])
         block = out[self._r0 :]
@@ -304,7 +357,7 @@ class Camera:
 
         far = block[: self._rs]
         lookup(self._gx, self._gy, far)
-        cv2.copyTo(self._wall_block, self._sky_mask, far)
+        cv2.copyTo(wall_block, self._sky_mask, far)
         if self._near is not None:
             half = lookup(self._near[1], self._near[2])
             up = cv2.resize(half, (2 * half.shape[1], 2 * half.shape[0]),
@@ -341,7 +394,7 @@ class Camera:
         return np.asarray(img, np.uint8)
 
 
-def build_texture(track: TrackLike, app: Appearance) -> _Texture:
+def build_texture(track: TrackLike, app: Appearance) -> Texture:
     """Rasterize a track's markings into a top-down BGR texture (row 0 at the top, y up)."""
     xmin, ymin, xmax, ymax = track.bounds()
     res = app.texture_res
@@ -377,4 +430,7 @@ def build_texture(track: TrackLike, app: Appearance) -> _Texture:
     for color, value in (("white", app.white), ("yellow", app.yellow)):
         a = paint[color].astype(np.float32)[..., None] / 255.0
         img = img * (1 - a) + np.asarray(value, np.float32) * a
-    return _Texture(np.clip(img + 0.5, 0, 255).astype(np.uint8), x0, y1)
+    return Texture(np.clip(img + 0.5, 0, 255).astype(np.uint8), x0, y1)
+
+
+_Texture = Texture  # the former private name

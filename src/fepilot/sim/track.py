@@ -359,6 +359,27 @@ class Track:
                 out += self._band(lo, hi, -0.5 * g.yellow_width, 0.5 * g.yellow_width, "yellow")
         return out
 
+    def band(self, s_a: float, s_b: float, e_lo: float, e_hi: float,
+             color: Literal["white", "yellow"]) -> list[Marking]:
+        """The paint between stations ``s_a < s_b`` (within one piece, or split at the piece
+        boundaries between them) and lateral offsets ``e_lo < e_hi`` from the road centre line
+        (left positive), as convex quadrilaterals of at most 5 degrees of arc each."""
+        if not (s_a < s_b and e_lo < e_hi):
+            raise ValueError("Track.band needs s_a < s_b and e_lo < e_hi")
+        cuts = [s_a, *[float(b) for b in self.s0 if s_a < b < s_b], s_b]
+        out: list[Marking] = []
+        for lo, hi in pairwise(cuts):
+            out += self._band(lo, hi, e_lo, e_hi, color)
+        return out
+
+    def arc_centre(self, index: int) -> tuple[float, float] | None:
+        """Centre (x, y) of the circle of piece ``index``, None for a straight piece."""
+        k, h0 = float(self.k[index]), float(self.h0[index])
+        if k == 0.0:
+            return None
+        return (float(self.p0[index, 0]) - math.sin(h0) / k,
+                float(self.p0[index, 1]) + math.cos(h0) / k)
+
     def _band(self, s_a: float, s_b: float, e_lo: float, e_hi: float,
               color: Literal["white", "yellow"]) -> list[Marking]:
         i = int(np.clip(np.searchsorted(self.s0, 0.5 * (s_a + s_b), side="right") - 1,
