@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from fepilot.ros.messages import MESSAGE_NAMES, MSG_DIR
+from fepilot.ros.messages import MESSAGE_NAMES, MSG_DIR, SENSOR_MESSAGE_NAMES
 from fepilot.ros.rosenv import RosUnavailableError, import_ros_module, ros_available
 
 _BUILTINS = {"bool", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
@@ -54,6 +54,17 @@ def _expected() -> dict[str, str]:
     return known
 
 
+#: The md5 sum every ROS 1 distribution ships for sensor_msgs/CompressedImage.
+COMPRESSED_IMAGE_MD5 = "8f7a12909da2c9d3332d540a0977563f"
+
+
+def test_shipped_compressed_image_has_the_published_md5() -> None:
+    known = _expected()
+    text = (MSG_DIR / "CompressedImage.msg").read_text()
+    assert _md5(text, "sensor_msgs", known) == COMPRESSED_IMAGE_MD5
+    assert SENSOR_MESSAGE_NAMES == ("CompressedImage",)
+
+
 def test_independent_md5_reproduces_the_published_std_msgs_sums() -> None:
     known = _expected()
     # The md5 sums every ROS 1 distribution ships for these two std_msgs types.
@@ -94,6 +105,22 @@ def test_generated_classes_have_the_ros_md5_sums() -> None:
         assert cls._md5sum == expected[f"duckietown_msgs/{name}"], name
     std = import_ros_module("std_msgs.msg")
     assert std.Header._md5sum == expected["std_msgs/Header"]
+
+
+@requires_genpy
+def test_compressed_image_class_round_trip() -> None:
+    from fepilot.ros.messages import sensor_msgs
+
+    CompressedImage = sensor_msgs().CompressedImage
+    assert CompressedImage._type == "sensor_msgs/CompressedImage"
+    assert CompressedImage._md5sum == COMPRESSED_IMAGE_MD5
+    msg = CompressedImage(format="jpeg", data=b"\xff\xd8\xff\xe0jpeg")
+    msg.header.stamp.secs, msg.header.stamp.nsecs = 12, 345
+    buf = io.BytesIO()
+    msg.serialize(buf)
+    back = CompressedImage().deserialize(buf.getvalue())
+    assert back.format == "jpeg" and back.data == b"\xff\xd8\xff\xe0jpeg"
+    assert (back.header.stamp.secs, back.header.stamp.nsecs) == (12, 345)
 
 
 @requires_genpy
