@@ -1,0 +1,65 @@
+"""Accuracy on held-out randomized worlds: plain videos (no motion input), both directions.
+
+The worlds are drawn from ``fepilot.sim.randomize.HELD_OUT`` (wider than the ranges the
+estimator was developed on) with the fixed ``HELD_OUT_SEEDS``; the estimator gets the
+*reported* calibration (with its calibration error) and the default lane geometry (it is not
+told the world's widths). Ground truth: the track's own lane pose.
+
+The bounds are regression guards at the measured level (docs/perception.md lists the figures
+per randomization family and for all families at once): with every family drawn from the
+held-out ranges at once the issue's targets are met by the straights' medians, not by the
+curves' medians nor the p95s.
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from fepilot.perception.estimator import LanePoseEstimator
+from fepilot.sim.randomize import HELD_OUT, HELD_OUT_SEEDS, draw_world
+from fepilot.sim.track import wrap_angle
+
+
+@pytest.fixture(scope="module")
+def errors() -> np.ndarray:
+    cv2.setNumThreads(1)
+    rows = []
+    for seed in HELD_OUT_SEEDS[:2]:
+        world = draw_world(np.random.default_rng(seed), HELD_OUT)
+        for clockwise in (False, True):
+            track = world.track_for(clockwise)
+            est = LanePoseEstimator(world.reported)
+            rng = np.random.default_rng(seed + 100)
+            dt, v = 0.05, 0.22
+            for i in range(160):
+                t = i * dt
+                d = 0.05 * np.sin(2 * np.pi * t / 5.3 + seed)  # weaving +-5 cm, +-0.3 rad
+                phi = 0.3 * np.sin(2 * np.pi * t / 3.7 + 1 + seed)
+                x, y, th = track.pose_at(0.3 + v * t, d, phi)
+                truth = track.lane_pose(x, y, th)
+                e = est.process(world.render(x, y, th, rng, (v, 0.0)), dt)  # no odometry
+                rows.append((truth.segment == "curve", e.d - truth.d,
+                             float(wrap_angle(e.phi - truth.phi)), e.known))
+    return np.array(rows, dtype=float)
+
+
+@pytest.mark.slow
+def test_known_most_of_the_time(errors: np.ndarray) -> None:
+    assert errors[:, 3].mean() >= 0.9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("curve, d_med, phi_med", [(0, 0.015, 0.06), (1, 0.03, 0.2)])
+def test_medians(errors: np.ndarray, curve: int, d_med: float,
+                                    phi_med: float) -> None:
+    sel = (errors[:, 0] == curve) & (errors[:, 3] > 0)
+    assert sel.sum() > 50
+    assert np.median(np.abs(errors[sel, 1])) <= d_med
+    assert np.median(np.abs(errors[sel, 2])) <= phi_med
+
+
+@pytest.mark.slow
+def test_straight_p95(errors: np.ndarray) -> None:
+    sel = (errors[:, 0] == 0) & (errors[:, 3] > 0)
+    assert np.percentile(np.abs(errors[sel, 1]), 95) <= 0.08
+    assert np.percentile(np.abs(errors[sel, 2]), 95) <= 0.6
