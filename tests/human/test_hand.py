@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fepilot.human.gestures import GestureConfig, doubt_matters
 from fepilot.human.hand import (
     FingerStates,
     HandGeometry,
@@ -151,6 +152,18 @@ def test_doubt_and_averaged_measures() -> None:
     two = {"finger_ratio": np.array([[1.3, 1.3, 1.3, 1.0], [1.3, 1.3, 1.3, 0.8]]),
            "thumb_gap": np.array([0.2, 0.3])}
     assert states_from_measures(two, geo).astype(int).tolist() == [[0, 1, 1, 1, 0]] * 2
+
+
+def test_doubt_matters_only_when_the_command_could_change() -> None:
+    cfg = GestureConfig()
+    flat = {"finger_ratio": np.array([[1.4, 1.4, 1.4, 1.4]]), "thumb_gap": np.array([0.48])}
+    fist = {"finger_ratio": np.array([[0.7, 0.7, 0.7, 0.7]]), "thumb_gap": np.array([0.48])}
+    victory = {"finger_ratio": np.array([[1.4, 1.4, 0.7, 0.7]]), "thumb_gap": np.array([0.48])}
+    pinky = {"finger_ratio": np.array([[0.7, 0.7, 1.0, 1.3]]), "thumb_gap": np.array([0.2])}
+    assert not doubt_matters(flat, cfg)  # Stop with the thumb in or out
+    assert doubt_matters(fist, cfg)  # Forward or Left
+    assert not doubt_matters(victory, cfg)  # none either way
+    assert doubt_matters(pinky, cfg)  # ring at 1.0: Right or none
 
 
 @pytest.mark.parametrize("name", sorted(FIXTURES))

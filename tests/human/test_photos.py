@@ -153,12 +153,22 @@ def test_every_pass_maps_the_hand_back_onto_the_frame(name: str) -> None:
 def test_video_mode_falls_back_one_pass_a_frame_and_keeps_the_hand() -> None:
     img = cv2.imread(str(HANDS2 / "asl_I26_pinky.jpg"))  # the first pass misses this hand
     with GestureRecognizer() as rec:
-        out = [rec.process(img) for _ in range(8)]
-    n = len(rec.config.fallback)
+        cfg = rec.config
+        out = [rec.process(img) for _ in range(cfg.fallback_every * len(cfg.fallback) + 6)]
     first_found = next(i for i, r in enumerate(out) if r.hand)
-    assert first_found < n  # each frame without a hand tries the next fallback pass
-    assert all(r.hand and r.raw is P.RIGHT for r in out[first_found:])  # the pass that works
-    assert out[-1].command is P.RIGHT  # stays first in line
+    assert first_found < cfg.fallback_every * len(cfg.fallback)
+    assert all(r.hand and r.raw is P.RIGHT for r in out[first_found:])  # then every frame
+    assert out[-1].command is P.RIGHT
+
+
+def test_video_mode_frames_without_a_hand_fall_back_rarely() -> None:
+    empty = cv2.imread(str(HANDS / "mps_nohand_cat.jpg"))
+    with GestureRecognizer() as rec:
+        n = 4 * rec.config.fallback_every
+        assert not any(rec.process(empty).hand for _ in range(n))
+        runs = rec.detector.passes_run
+    assert runs["first"] == n
+    assert sum(runs.values()) - runs["first"] == 4  # one pass every fallback_every-th frame
 
 
 def test_mirror_flips_handedness_not_the_command(recognizer: GestureRecognizer) -> None:

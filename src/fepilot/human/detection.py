@@ -17,7 +17,9 @@ Two more, ``"mirror"`` (the frame flipped left-right) and ``"pad"`` (a black bor
 configured; on the photo sets they found no hand that the three above miss (docs/operator.md).
 A still image tries the configured passes in order until one finds a hand. In video mode a
 frame without a hand tries one of them (the one that last worked first, else the next in
-turn), so a frame costs at most two detections. Every candidate must pass
+turn), so a frame costs at most two detections; and while no hand is found at all, only every
+``fallback_every``-th frame does, which keeps frames without a hand cheap. Once a fallback pass
+finds the hand, it runs on every frame the first pass misses. Every candidate must pass
 :func:`~fepilot.human.hand.hand_problems` (palm at least ``min_palm_px`` long, hand
 proportions, landmarks inside the image) and have a handedness score of at least
 ``min_score``; a fallback candidate needs ``max(min_score, fallback_min_score)``, since its
@@ -26,6 +28,7 @@ thresholds are lower.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -161,9 +164,13 @@ class HandDetector:
             static_image_mode=True, max_num_hands=1, model_complexity=config.model_complexity,
             min_detection_confidence=thr, min_tracking_confidence=thr)
         self._turn = 0  # video mode: the fallback pass to try next
+        self._misses = 0  # video mode: frames in a row without a hand
+        self._hit = False  # video mode: whether the last frame's hand came from a fallback
+        self.passes_run: Counter[str] = Counter()  # how often each pass ran (logs, benchmarks)
 
     def _look(self, graph: Any, view: View, w: int, h: int, name: str,
               min_score: float, rejected: list[str]) -> Detection | None:
+        self.passes_run[name] += 1
         cand = _candidate(graph.process(np.ascontiguousarray(view[0])), view)
         if cand is None:
             return None
@@ -204,20 +211,27 @@ class HandDetector:
         best = self._look(self._first, (rgb, _same, False), w, h, "first",
                           self.config.min_score, rejected)
         if best is not None and best.points is not None:
+            self._hit, self._misses = False, 0
             return best
         names = self.config.fallback
-        if self._second is not None:
-            order = names if self.static_image_mode else (names[self._turn % len(names)],)
-            for name in order:
-                view = FALLBACK_PASSES[name](frame_bgr, rgb, self.config.downscale_px)
-                got = self._look(self._second, view, w, h, name, self._fallback_score, rejected)
-                if got is not None and got.points is not None:
-                    return Detection(got.points, got.handedness, got.score, got.source,
-                                     tuple(rejected))
-                if got is not None and (best is None or (got.score or 0) > (best.score or 0)):
-                    best = got
+        due = self._hit or self._misses % self.config.fallback_every == 0
+        if self.static_image_mode:
+            order = names
+        else:  # video: one pass, on the frames it is due
+            order = (names[self._turn % len(names)],) if names and due else ()
+        for name in order:
+            view = FALLBACK_PASSES[name](frame_bgr, rgb, self.config.downscale_px)
+            got = self._look(self._second, view, w, h, name, self._fallback_score, rejected)
+            if got is not None and got.points is not None:
+                self._hit, self._misses = True, 0
+                return Detection(got.points, got.handedness, got.score, got.source,
+                                 tuple(rejected))
+            if got is not None and (best is None or (got.score or 0) > (best.score or 0)):
+                best = got
             if not self.static_image_mode:
-                self._turn += 1  # this pass found nothing: the next frame tries the next one
+                self._turn += 1  # this pass found nothing: the next try is the next one
+        self._hit = False
+        self._misses += 1
         if best is None:
             return Detection(None, None, None, None, tuple(rejected))
         return Detection(None, best.handedness, best.score, None, tuple(rejected))

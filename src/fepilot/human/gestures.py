@@ -6,10 +6,10 @@ landmarks, with a fallback pass when the first finds nothing (:mod:`fepilot.huma
 :mod:`fepilot.human.hand` turns the landmarks into finger states in the hand's own frame;
 :class:`~fepilot.human.mapping.GestureMapping` maps those to a command; a
 :class:`~fepilot.human.mapping.CommandSmoother` votes over the last frames. A hand whose
-MediaPipe score is below ``min_score`` counts as no hand. A reading close to a threshold
-(:func:`~fepilot.human.hand.doubtful`) gets a second look through the first fallback pass,
-and the measures of both looks are averaged. mediapipe is imported only when a recognizer is
-created, never when this package is imported.
+MediaPipe score is below ``min_score`` counts as no hand. A reading close to a threshold in a
+way that could change its command (:func:`doubt_matters`) gets a second look through the
+first fallback pass, and the measures of both looks are averaged. mediapipe is imported only
+when a recognizer is created, never when this package is imported.
 """
 
 from __future__ import annotations
@@ -33,7 +33,13 @@ from fepilot.human.hand import palm_facing as _palm_facing
 from fepilot.human.mapping import CommandSmoother, GestureMapping
 from fepilot.rover.preferences import Preference
 
-__all__ = ["GestureConfig", "GestureReading", "GestureRecognizer", "classify_landmarks"]
+__all__ = [
+    "GestureConfig",
+    "GestureReading",
+    "GestureRecognizer",
+    "classify_landmarks",
+    "doubt_matters",
+]
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,9 @@ class GestureConfig:
         Long side of the ``"downscale"`` pass's image (pixels).
     min_palm_px : float
         Shortest plausible palm |wrist -> middle knuckle| (pixels); smaller hands are rejected.
+    fallback_every : int
+        Video mode: while no hand is found, the fallback runs on every ``fallback_every``-th
+        frame (1: every frame); once a fallback pass finds the hand it runs on every frame.
     second_look : bool
         Whether a doubtful reading is looked at again through the first fallback pass.
     """
@@ -83,6 +92,7 @@ class GestureConfig:
     fallback_min_score: float = 0.9
     downscale_px: int = 256
     min_palm_px: float = 16.0
+    fallback_every: int = 3
     second_look: bool = True
 
     def __post_init__(self) -> None:
@@ -98,6 +108,9 @@ class GestureConfig:
                              f"got {self.downscale_px!r}")
         if not isinstance(self.min_palm_px, int | float) or not self.min_palm_px >= 0:
             raise ValueError(f"GestureConfig.min_palm_px must be >= 0, got {self.min_palm_px!r}")
+        if not isinstance(self.fallback_every, int) or self.fallback_every < 1:
+            raise ValueError(f"GestureConfig.fallback_every must be an int >= 1, "
+                             f"got {self.fallback_every!r}")
         if not isinstance(self.second_look, bool):
             raise ValueError(f"GestureConfig.second_look must be a bool, got {self.second_look!r}")
         for name in ("min_score", "min_detection_confidence", "min_tracking_confidence",
@@ -149,7 +162,8 @@ class GestureReading:
         The detection pass that found the hand (``"first"``, ``"downscale"``, ...;
         ``"first+downscale"`` after a second look).
     doubtful : bool
-        Whether the first reading lay near a threshold (see :func:`~fepilot.human.hand.doubtful`).
+        Whether the first reading lay near a threshold in a way that could change its command
+        (:func:`doubt_matters`).
     """
 
     hand: bool
@@ -179,6 +193,31 @@ class GestureReading:
             "source": self.source,
             "doubtful": self.doubtful,
         }
+
+
+def doubt_matters(m: dict[str, NDArray[np.float64]], cfg: GestureConfig) -> bool:
+    """Whether a reading is doubtful *and* the doubt could change its command.
+
+    A measure within its margin of a threshold could fall on either side; the reading is worth
+    a second look only if flipping some of those fingers changes the mapped command (a flat
+    palm's thumb, for instance, does not: Stop either way).
+    """
+    geo = cfg.geometry
+    if not doubtful(m, geo)[0]:
+        return False
+    values = np.concatenate([np.reshape(m["thumb_gap"], -1)[:1],
+                             np.reshape(m["finger_ratio"], -1)[:4]])  # (5,)
+    thr = np.array([geo.thumb_gap] + [geo.finger_ratio] * 4)
+    margin = np.array([geo.gap_margin] + [geo.ratio_margin] * 4)
+    bits = values > thr
+    near = np.flatnonzero(np.abs(values - thr) < margin)
+    base = cfg.mapping.command(FingerStates(*(bool(b) for b in bits)))
+    for k in range(1, 2 ** len(near)):  # every way the near fingers could be misread
+        flipped = bits.copy()
+        flipped[near[[j for j in range(len(near)) if k >> j & 1]]] ^= True
+        if cfg.mapping.command(FingerStates(*(bool(b) for b in flipped))) != base:
+            return True
+    return False
 
 
 def _no_hand(cfg: GestureConfig, handedness: str | None, score: float | None) -> GestureReading:
@@ -219,7 +258,7 @@ def classify_landmarks(
     if points is None or (score is not None and score < cfg.min_score):
         return _no_hand(cfg, handedness, score)
     m = finger_measures(points, cfg.geometry)
-    return _reading(points, handedness, score, cfg, m, None, bool(doubtful(m, cfg.geometry)[0]))
+    return _reading(points, handedness, score, cfg, m, None, doubt_matters(m, cfg))
 
 
 class GestureRecognizer:
@@ -254,7 +293,7 @@ class GestureRecognizer:
         if det.points is None:
             return _no_hand(cfg, det.handedness, det.score)
         m = finger_measures(det.points, cfg.geometry)
-        doubt = bool(doubtful(m, cfg.geometry)[0])
+        doubt = doubt_matters(m, cfg)
         source = det.source
         if doubt and cfg.second_look and cfg.fallback and det.source == "first":
             again = self.detector.look_again(img)
