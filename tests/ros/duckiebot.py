@@ -69,6 +69,7 @@ class FakeDuckiebot:
         self.track = track
         self.camera = Camera()
         self.x, self.y, self.theta = track.pose_at(s, d, phi)
+        self.camera.render(track, self.x, self.y, self.theta)  # builds the track's texture once
         self.fps = fps
         self.msgs = duckietown_msgs()
         self.Image = sensor_msgs().CompressedImage
@@ -141,7 +142,7 @@ class FakeDuckiebot:
         """Drive for ``seconds``: a frame (``frames``; None: the camera is silent) and a gesture
         each camera period, the pose following the commands. Returns (t_start, t_end)."""
         period = 1.0 / self.fps
-        t0 = t_prev = time.monotonic()
+        t0 = t_prev = next_t = time.monotonic()
         k = 0
         while (now := time.monotonic()) - t0 < seconds:
             if move:
@@ -158,7 +159,10 @@ class FakeDuckiebot:
             if gesture is not None:
                 self.gesture_pub.publish(self.String(data=gesture))
             k += 1
-            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+            next_t += period
+            if next_t < time.monotonic():  # late (a slow machine): keep the rate, no burst
+                next_t = time.monotonic()
+            time.sleep(max(0.0, next_t - time.monotonic()))
         return t0, time.monotonic()
 
     def cmds_between(self, t0: float, t1: float) -> list[tuple[float, float]]:
