@@ -89,3 +89,24 @@ def test_noise_has_the_drawn_sigma() -> None:
     d = (noisy.render(tr, x, y, th, np.random.default_rng(0)).astype(float)
          - clean.render(tr, x, y, th).astype(float))[200:]  # floor, away from clipping
     assert abs(d.std() - 4.0) < 0.2 and abs(d.mean()) < 0.1
+
+
+def test_exact_paint_has_the_geometry_width_and_the_default_is_wider() -> None:
+    # the white line's painted coverage across a texture column, against its geometric width
+    from fepilot.sim.camera import Appearance
+
+    tr = Track.straight(3.0)
+    g = tr.geometry
+    widths = {}
+    for exact in (True, False):
+        cam = Camera(appearance=Appearance(exact_paint=exact), effects=Effects.none())
+        tex = cam.texture(tr)
+        res = cam.appearance.texture_res
+        col = int((1.5 - tex.x0) / res)
+        grey = tex.image[:, col].astype(float).mean(axis=1)
+        y = tex.y1 - (np.arange(len(grey)) + 0.5) * res
+        road, white = np.median(grey[np.abs(y) < 0.05]), np.mean(cam.appearance.white)
+        band = (y > -g.lane_width / 2 - g.white_width - 0.02) & (y < -g.lane_width / 2 + 0.02)
+        widths[exact] = float(np.clip((grey[band] - road) / (white - road), 0, 1).sum() * res)
+    assert widths[True] == pytest.approx(g.white_width, abs=0.0006)
+    assert widths[False] - g.white_width == pytest.approx(0.0028, abs=0.0008)

@@ -70,6 +70,10 @@ class Appearance:
         Render the near rows, where one texel covers at least 2 x 2 pixels, at half
         resolution and upsample them bilinearly (a quarter fewer remapped pixels for the default
         camera; the picture differs only inside the anti-aliased paint edges).
+    exact_paint : bool
+        Rasterize the paint by its exact area coverage (4 x 4 supersampling). The default,
+        OpenCV's anti-aliased polygon fill, widens every painted polygon by about 0.7 texel
+        on each side (a line 2.8 mm wider than its geometry at 2 mm texels).
     """
 
     road: BGR = (46, 44, 42)
@@ -85,10 +89,12 @@ class Appearance:
     margin: float = 0.6
     seed: int = 0
     half_res_near: bool = True
+    exact_paint: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.half_res_near, bool):
-            raise ValueError(f"Appearance.half_res_near must be a bool, got {self.half_res_near!r}")
+        for name in ("half_res_near", "exact_paint"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Appearance.{name} must be a bool, got {getattr(self, name)!r}")
         for name in ("road", "floor", "white", "yellow", "wall_top", "wall_bottom"):
             _check_bgr(name, getattr(self, name))
         for name in ("texture_res", "road_margin", "max_range", "margin"):
@@ -394,6 +400,36 @@ class Camera:
         return np.asarray(img, np.uint8)
 
 
+def paint_mask(polygons: list[Any], x0: float, y1: float, w: int, h: int, res: float,
+               exact: bool = False) -> NDArray[np.uint8]:
+    """Coverage (h, w) uint8 (255 = fully painted) of ground polygons (world metres) on the
+    texture grid of ``build_texture`` (texel (0, 0) centred at (x0 + res/2, y1 - res/2)).
+
+    ``exact``: fill a 4 x 4 supersampled grid without anti-aliasing and average it. OpenCV's
+    plain fill takes the samples from the rounded first to the rounded last vertex position,
+    one sample too many per row and column; the polygon is moved up-left by half a sample and
+    the mask eroded by 2 x 2 (which drops the first sample of each run), so that the coverage
+    is unbiased (about 0.1 texel rms per edge). Else OpenCV's anti-aliased fill (about 0.7
+    texel per side too wide).
+    """
+    shift, ss = 4, (4 if exact else 1)
+    off = 1.0 if exact else 0.5  # pixel centres at integers; exact: half a sample more
+
+    def poly_px(polygon: Any) -> NDArray[np.int32]:
+        p = np.asarray(polygon, dtype=np.float64)
+        px = np.column_stack([(p[:, 0] - x0) / res, (y1 - p[:, 1]) / res]) * ss - off
+        return np.round(px * (1 << shift)).astype(np.int32)
+
+    mask = np.zeros((h * ss, w * ss), np.uint8)
+    if polygons:
+        cv2.fillPoly(mask, [poly_px(q) for q in polygons], (255,),
+                     lineType=cv2.LINE_8 if exact else cv2.LINE_AA, shift=shift)
+    if exact:
+        eroded = cv2.erode(mask, np.ones((2, 2), np.uint8))
+        return np.asarray(cv2.resize(eroded, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
+    return mask
+
+
 def build_texture(track: TrackLike, app: Appearance) -> Texture:
     """Rasterize a track's markings into a top-down BGR texture (row 0 at the top, y up)."""
     xmin, ymin, xmax, ymax = track.bounds()
@@ -410,19 +446,9 @@ def build_texture(track: TrackLike, app: Appearance) -> Texture:
         field = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) * app.mottle
         return np.asarray(color, np.float32)[None, None, :] + field[..., None]
 
-    shift = 4
-
-    def poly_px(polygon: Any) -> NDArray[np.int32]:
-        p = np.asarray(polygon, dtype=np.float64)
-        px = np.column_stack([(p[:, 0] - x0) / res - 0.5, (y1 - p[:, 1]) / res - 0.5])
-        return np.round(px * (1 << shift)).astype(np.int32)
-
     marks = track.markings()
-    paint = {"white": np.zeros((h, w), np.uint8), "yellow": np.zeros((h, w), np.uint8)}
-    for color, mask in paint.items():
-        polys = [poly_px(m.polygon) for m in marks if m.color == color]
-        if polys:
-            cv2.fillPoly(mask, polys, (255,), lineType=cv2.LINE_AA, shift=shift)
+    paint = {color: paint_mask([m.polygon for m in marks if m.color == color], x0, y1, w, h,
+                               res, app.exact_paint) for color in ("white", "yellow")}
     painted = cv2.max(paint["white"], paint["yellow"])
     dist = cv2.distanceTransform(np.where(painted > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5)
     road = np.clip((app.road_margin / res - dist) * 0.5 + 0.5, 0, 1)[..., None]  # soft edge

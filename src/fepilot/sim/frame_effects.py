@@ -123,15 +123,12 @@ class FrameEffects:
             z = np.random.default_rng(seed).standard_normal((self.NOISE_BANK, H + 16, W + 16, 3))
             self._noise = np.clip(np.rint(128.0 + self.NOISE_SCALE * z), 0, 255).astype(np.uint8)
         self._levels = (np.arange(256, dtype=np.float64) / 255.0)[:, None] ** 2.2  # linear
-
-    @property
-    def is_identity(self) -> bool:
-        """Whether no frame is ever changed (nominal lighting and effects)."""
-        r = self.ranges
         nothing = FrameRanges()
-        per_frame = all(getattr(r, f.name) == getattr(nothing, f.name) for f in fields(r)
+        per_frame = all(getattr(ranges, f.name) == getattr(nothing, f.name)
+                        for f in fields(ranges)
                         if f.name not in ("glare_strength", "glare_size", "exposure_time"))
-        return per_frame and self.room == (0.0, 0.0, 0.0)
+        #: whether no frame is ever changed (nominal lighting and effects)
+        self.is_identity = per_frame and self.room == (0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ drawing
     def draw(self, rng: np.random.Generator) -> FrameDraw:
@@ -163,21 +160,23 @@ class FrameEffects:
                          blur, sigma, pick, quality, t_exp)
 
     def __call__(self, img: Image, rng: np.random.Generator | None = None,
-                 motion: tuple[float, float] | None = None) -> Image:
-        """``apply(img, draw(rng), motion)``; without ``rng`` only the room's lighting."""
-        return self.apply(img, self.draw(rng) if rng is not None else None, motion)
+                 motion: tuple[float, float] | None = None, inplace: bool = False) -> Image:
+        """``apply(img, draw(rng), motion, inplace)``; without ``rng`` only the room's
+        lighting."""
+        return self.apply(img, self.draw(rng) if rng is not None else None, motion, inplace)
 
     # ------------------------------------------------------------------ applying
-    def apply(self, img: Image, fd: FrameDraw | None, motion: tuple[float, float] | None = None
-              ) -> Image:
-        """Apply the frame's effects to a rendered BGR frame (a new array, or ``img``
-        itself when nothing changes it).
+    def apply(self, img: Image, fd: FrameDraw | None, motion: tuple[float, float] | None = None,
+              inplace: bool = False) -> Image:
+        """Apply the frame's effects to a rendered BGR frame.
 
-        ``motion`` is the robot's (v, omega) during the exposure (m/s, rad/s).
+        ``motion`` is the robot's (v, omega) during the exposure (m/s, rad/s). Returns a new
+        array, or ``img`` itself when nothing changes it; with ``inplace`` the glare is added
+        to ``img`` itself (saves a copy when the caller owns the frame).
         """
         fd = fd or FrameDraw()
         if fd.glare is not None:
-            img = self._glare(img, fd.glare)
+            img = self._glare(img if inplace else img.copy(), fd.glare)
         if motion is not None and fd.exposure_time > 0:
             img = self._motion_blur(img, motion, fd.exposure_time)
         if fd.blur_sigma >= 0.1:
@@ -231,15 +230,16 @@ class FrameEffects:
         small = np.clip(blob[..., None] * np.asarray(tint, np.float32), 0, 255).astype(np.uint8)
         big = cv2.resize(small, ((len(uu) - 1) * step, (len(vv) - 1) * step),
                          interpolation=cv2.INTER_LINEAR)
-        out = img.copy()
-        roi = out[c:d, a:b]
-        cv2.add(roi, big[: d - c, : b - a], dst=roi)
-        return out
+        roi = img[c:d, a:b]
+        cv2.add(roi, big[: d - c, : b - a], dst=roi)  # saturating, in place
+        return img
 
     def _motion_blur(self, img: Image, motion: tuple[float, float], t_exp: float) -> Image:
         v, omega = motion
         kx = max(1, round(abs(omega) * t_exp * self._fx))  # yaw: horizontal, uniform
-        ky = np.maximum(1, np.rint(abs(v) * t_exp * self._px_per_m)).astype(int)  # (H,)
+        # forward: vertical, per row, lengths rounded to steps of about sqrt(2) (few bands)
+        ky = _LENGTHS[np.searchsorted(_LENGTHS, abs(v) * t_exp * self._px_per_m)
+                      .clip(0, len(_LENGTHS) - 1)]
         if kx == 1 and ky.max() == 1:
             return img
         if ky.max() == 1:
@@ -257,6 +257,9 @@ class FrameEffects:
             lo, hi = max(int(r0) - pad, 0), min(r1 + pad, H)
             out[r0:r1] = cv2.blur(img[lo:hi], (kx, k))[r0 - lo : r0 - lo + (r1 - r0)]
         return out
+
+
+_LENGTHS = np.array([1, 1, 2, 3, 4, 6, 8, 11, 16, 23, 32, 45, 64])  # box lengths, px
 
 
 def _forward_flow(cal: CameraCalibration) -> NDArray[np.float64]:

@@ -435,7 +435,7 @@ class World:
         img = self.camera.render(self.mat, x, y, theta)
         if self.effects.is_identity:
             return img
-        return self.effects(img, rng, motion)
+        return self.effects(img, rng, motion, inplace=True)
 
     def track_for(self, clockwise: bool) -> Track:
         """The same road driven the other way (same centre line and mat; the truth's right
@@ -481,7 +481,8 @@ def draw_world(rng: np.random.Generator, ranges: Randomization = TRAIN) -> World
     room = tuple(float(lo + (hi - lo) * r_room.random())
                  for lo, hi in (ranges.room_ev, ranges.room_temp, ranges.room_tint))
     calibration = spec.calibration()
-    appearance = Appearance() if look is None else look.appearance(margin, max_range)
+    appearance = (Appearance(exact_paint=True) if look is None
+                  else look.appearance(margin, max_range))
     camera = Camera(calibration, appearance, Effects.none(),
                     exact_distortion=not ranges.is_nominal("camera"))
     if look is not None:

@@ -1,7 +1,7 @@
 """Randomized floor textures and backgrounds: the mat, its worn tape, the room around it.
 
 ``build_world_texture(mat, appearance, look)`` rasterizes a ``Mat`` like
-``fepilot.sim.camera.build_texture`` (same frame, resolution and anti-aliased polygons) but
+``fepilot.sim.camera.build_texture`` (same frame and resolution, exact paint coverage) but
 with a drawn ``Look``: multi-scale noise, grain, specks and tile seams on the road surface,
 tape of any white/yellow with ragged edges, gaps and faded patches, and surroundings of grass,
 floor, wood or carpet with optional blobs (things lying about). ``background_panorama`` is the
@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.sim.camera import Appearance, Texture, TrackLike
+from fepilot.sim.camera import Appearance, Texture, TrackLike, paint_mask
 
 F32 = NDArray[np.float32]
 Colour = tuple[float, float, float]  # BGR, 0..255
@@ -109,7 +109,7 @@ class Look:
                           yellow=bgr(self.yellow), wall_top=bgr(self.wall_top),
                           wall_bottom=bgr(self.wall_bottom), road_margin=road_margin,
                           mottle=self.mottle, max_range=max_range, margin=1.0,
-                          seed=self.seed % (2**31))
+                          seed=self.seed % (2**31), exact_paint=True)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for logs)."""
@@ -128,7 +128,7 @@ def smooth_noise(rng: np.random.Generator, h: int, w: int, scale: float) -> F32:
     """A smooth random field (h, w) with unit standard deviation, features ``scale`` px."""
     scale = max(float(scale), 1.0)
     sh, sw = math.ceil(h / scale) + 3, math.ceil(w / scale) + 3
-    small = rng.standard_normal((sh, sw)).astype(np.float32)
+    small = rng.random((sh, sw), dtype=np.float32) - np.float32(0.5)  # uniform: fast
     big = cv2.resize(small, (round(sw * scale), round(sh * scale)),
                      interpolation=cv2.INTER_CUBIC if scale > 1.5 else cv2.INTER_NEAREST)
     oy, ox = (big.shape[0] - h) // 2, (big.shape[1] - w) // 2
@@ -149,26 +149,12 @@ def build_world_texture(mat: TrackLike, app: Appearance, look: Look) -> Texture:
     w, h = math.ceil((x1 - x0) / res), math.ceil((y1 - y0) / res)
     if w * h > 60_000_000:
         raise ValueError(f"track texture of {w}x{h} pixels is too large; raise texture_res")
-    shift = 4
-
-    def poly_px(polygon: Any) -> NDArray[np.int32]:
-        p = np.asarray(polygon, dtype=np.float64)
-        px = np.column_stack([(p[:, 0] - x0) / res - 0.5, (y1 - p[:, 1]) / res - 0.5])
-        return np.round(px * (1 << shift)).astype(np.int32)
-
     marks = mat.markings()
-    paint: dict[str, NDArray[np.uint8]] = {}
-    for color in ("white", "yellow"):
-        mask = np.zeros((h, w), np.uint8)
-        polys = [poly_px(m.polygon) for m in marks if m.color == color]
-        if polys:
-            cv2.fillPoly(mask, polys, (255,), lineType=cv2.LINE_AA, shift=shift)
-        paint[color] = mask
+    paint = {color: paint_mask([m.polygon for m in marks if m.color == color], x0, y1, w, h,
+                               res, exact=True) for color in ("white", "yellow")}
     road_polygons = getattr(mat, "road_polygons", None)
     if road_polygons is not None:  # a band along the road (a Mat)
-        mask = np.zeros((h, w), np.uint8)
-        cv2.fillPoly(mask, [poly_px(q) for q in road_polygons(app.road_margin)], (255,),
-                     lineType=cv2.LINE_AA, shift=shift)
+        mask = paint_mask(road_polygons(app.road_margin), x0, y1, w, h, res, exact=False)
         road = np.asarray(cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), 1.0),
                           np.float32)
     else:  # as build_texture: everything within road_margin of paint
@@ -179,12 +165,17 @@ def build_world_texture(mat: TrackLike, app: Appearance, look: Look) -> Texture:
     alpha = _wear({c: m.astype(np.float32) / 255.0 for c, m in paint.items()}, rng, look, res)
     img = _surroundings(rng, h, w, look, res)
     _blobs(img, rng, road, look, res)
-    img += (_road(rng, h, w, look, res, (x0, y1)) - img) * road[..., None]
-    tape = 1.0 + 0.01 * look.mottle * smooth_noise(rng, h, w, 0.02 / res)[..., None]
+    img = _blend(img, _road(rng, h, w, look, res, (x0, y1)), road)
+    tape = 1.0 + 0.01 * look.mottle * smooth_noise(rng, h, w, 0.02 / res)
     for color, value in (("white", look.white), ("yellow", look.yellow)):
-        a = alpha[color][..., None]
-        img += (np.asarray(value, np.float32) * tape - img) * a
+        paint_img = np.asarray(cv2.merge([tape * np.float32(c) for c in value]), np.float32)
+        img = _blend(img, paint_img, alpha[color])
     return Texture(np.clip(img + 0.5, 0, 255).astype(np.uint8), x0, y1)
+
+
+def _blend(under: F32, over: F32, alpha: F32) -> F32:
+    """under (1 - alpha) + over alpha, per pixel (h, w, 3) with alpha (h, w) in [0, 1]."""
+    return np.asarray(cv2.blendLinear(under, over, np.float32(1.0) - alpha, alpha), np.float32)
 
 
 def _wear(alpha: dict[str, F32], rng: np.random.Generator, look: Look, res: float
@@ -223,7 +214,7 @@ def _road(rng: np.random.Generator, h: int, w: int, look: Look, res: float,
     for scale, amp in ((0.15, 0.75), (0.04, 0.5), (0.01, 0.3)):
         lum += (look.mottle * amp) * smooth_noise(rng, h, w, scale / res)
     if look.grain > 0:
-        lum += look.grain * rng.standard_normal((h, w), dtype=np.float32)
+        lum += (look.grain * math.sqrt(12.0)) * (rng.random((h, w), dtype=np.float32) - 0.5)
     n_specks = int(look.specks * h * w)
     if n_specks:
         idx = rng.integers(0, h * w, n_specks)
@@ -232,11 +223,11 @@ def _road(rng: np.random.Generator, h: int, w: int, look: Look, res: float,
                                      -rng.uniform(10, 30, n_specks)).astype(np.float32)
     if look.seams != 0:
         lum += look.seams * _seam_mask(h, w, look, res, origin)
-    img = np.empty((h, w, 3), np.float32)
+    chans = []
     for c in range(3):
         chroma = (0.25 * look.mottle) * smooth_noise(rng, h // 8 + 1, w // 8 + 1, 0.2 / res / 8)
-        img[..., c] = look.road[c] + lum + cv2.resize(chroma, (w, h))
-    return img
+        chans.append(lum + (cv2.resize(chroma, (w, h)) + np.float32(look.road[c])))
+    return np.asarray(cv2.merge(chans), np.float32)
 
 
 def _seam_mask(h: int, w: int, look: Look, res: float, origin: tuple[float, float]) -> F32:
@@ -280,19 +271,20 @@ def _surroundings(rng: np.random.Generator, h: int, w: int, look: Look, res: flo
         tone = rng.normal(0.0, 12.0, idx.max() + 1).astype(np.float32)[idx]
         gap = np.where((np.arange(n_across) % plank) < 1.0, -35.0, 0.0).astype(np.float32)
         prof = (tone + gap)[:, None] if along_x else (tone + gap)[None, :]
-        streak_small = rng.standard_normal((max(h // 2, 2), max(w // 60, 2)) if along_x
-                                           else (max(h // 60, 2), max(w // 2, 2)))
+        streak_small = 3.4 * (rng.random((max(h // 2, 2), max(w // 60, 2)) if along_x
+                                         else (max(h // 60, 2), max(w // 2, 2))) - 0.5)
         streaks = cv2.resize(streak_small.astype(np.float32), (w, h),
                              interpolation=cv2.INTER_LINEAR)
         lum += prof + 8.0 * streaks + 4.0 * smooth_noise(rng, h, w, 0.3 / res)
-    img = np.empty((h, w, 3), np.float32)
     tint = 0.06 * smooth_noise(rng, h // 8 + 1, w // 8 + 1, 0.5 / res / 8)
     tint_full = cv2.resize(tint, (w, h)) if kind in ("grass", "carpet") else None
+    chans = []
     for c in range(3):
-        img[..., c] = base[c] + lum
+        ch = lum + base[c]
         if tint_full is not None:
-            img[..., c] *= 1.0 + (tint_full if c == 1 else -tint_full)
-    return img
+            ch *= 1.0 + (tint_full if c == 1 else -tint_full)
+        chans.append(ch)
+    return np.asarray(cv2.merge(chans), np.float32)
 
 
 def _blobs(img: F32, rng: np.random.Generator, road: F32, look: Look, res: float) -> None:
