@@ -101,24 +101,33 @@ def weave_path(track: Track, n: int, rng: np.random.Generator, *, fps: float = 2
     d_amp = float(rng.uniform(0.6, 1.0)) * d_max
     phi_goal = float(rng.uniform(0.6, 1.0)) * phi_max
     h = 1e-4  # m of station, for the tangent
-    grid = s0 + np.linspace(0.0, max(float(s[-1]) - s0, 1e-9), 4 * n + 16)
-    for _ in range(12):
-        def d_of(st: FloatArray, wl: FloatArray = wavelengths) -> FloatArray:
-            return np.asarray(np.sum(amps * np.sin(2 * np.pi * (st[:, None] - s0) / wl + phases),
-                                     axis=1))
 
-        scale = d_amp / max(float(np.max(np.abs(d_of(grid)))), 1e-12)
-        xy, _ = track.centre_point(s, off + scale * d_of(s))
-        ahead, _ = track.centre_point(s + h, off + scale * d_of(s + h))
-        behind, _ = track.centre_point(s - h, off + scale * d_of(s - h))
-        theta = np.arctan2(ahead[:, 1] - behind[:, 1], ahead[:, 0] - behind[:, 0])
-        phi = np.asarray(track.lane_pose(xy[:, 0], xy[:, 1], theta).phi)
-        worst = float(np.max(np.abs(phi)))
+    def path(st: FloatArray, wl: FloatArray, scale: float) -> tuple[FloatArray, FloatArray]:
+        def d_of(x: FloatArray) -> FloatArray:
+            return scale * np.asarray(
+                np.sum(amps * np.sin(2 * np.pi * (x[:, None] - s0) / wl + phases), axis=1))
+
+        xy, _ = track.centre_point(st, off + d_of(st))
+        ahead, _ = track.centre_point(st + h, off + d_of(st + h))
+        behind, _ = track.centre_point(st - h, off + d_of(st - h))
+        return xy, np.arctan2(ahead[:, 1] - behind[:, 1], ahead[:, 0] - behind[:, 0])
+
+    for _ in range(12):
+        # the weave's bounds over at least three of its longest wavelengths (also for short
+        # drives), sampled every 2 mm
+        span = max(float(s[-1]) - s0, 3.0 * float(wavelengths.max()))
+        grid = s0 + np.linspace(0.0, span, max(int(span / 0.002), 64))
+        raw = np.sum(amps * np.sin(2 * np.pi * (grid[:, None] - s0) / wavelengths + phases),
+                     axis=1)
+        scale = d_amp / max(float(np.max(np.abs(raw))), 1e-12)
+        gxy, gth = path(grid, wavelengths, scale)
+        worst = float(np.max(np.abs(track.lane_pose(gxy[:, 0], gxy[:, 1], gth).phi)))
         if d_amp == 0 or abs(worst - phi_goal) <= 0.03 * phi_goal:
             break
         wavelengths = wavelengths * (worst / phi_goal)
     if d_amp > 0 and worst > phi_max:
         raise RuntimeError("weave_path: the heading bound could not be met")  # pragma: no cover
+    xy, theta = path(s, wavelengths, scale)
     poses = np.column_stack([xy, theta])
     if n == 1:
         return poses, np.array([speed]), np.zeros(1)
