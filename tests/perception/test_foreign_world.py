@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from fepilot.cli import main
 from fepilot.rover.camera import CameraCalibration
 from tests.perception.foreign import MAPS, ROBOT, RoadSpec, World, make_config
 from tests.perception.foreign.effects import Photometry
@@ -263,6 +264,52 @@ def test_rendered_frame_shows_the_lines_where_the_camera_sees_them(scene: Scene)
         assert yel[2] > 3 * yel[0] or yel.max() < 2 * mat.mean()  # yellow, or a dash gap
 
 
+@pytest.mark.parametrize("direction", ["ccw", "cw"])
+def test_curve_paint_is_seen_where_the_geometry_puts_it(scene: Scene, direction: str) -> None:
+    """Floor points of a curve's white lines and yellow dashes, from the tile geometry, show
+    white and yellow in frames from before and inside the curve (outer lane ccw, inner cw)."""
+    w, rs, cam = scene.world, scene.world.road, scene.camera
+    tiles = w.direction_tiles(direction)
+    k = next(i for i, t in enumerate(tiles) if t.turn != 0)
+    t = tiles[k]
+    s0 = sum(p.length for p in w.lane_pieces(direction)[:k])
+    m, _, _ = t.frame(T)
+    corner = t.corner(T)
+    e0 = (m - corner) / (T / 2)  # entry radius direction
+    period = rs.dash_on + rs.dash_off
+    seen = {"white": 0, "yellow": 0}
+    for ds in (-0.12, 0.05):
+        x, y, th = w.pose_at(s0 + ds, 0.01, 0.05, direction)
+        img = scene.renderer.render(x, y, th).astype(float) / RADIANCE_SCALE
+        mat = img[-5, cam.lens.width // 2].mean()  # the lane right in front of the robot
+        c, s = math.cos(th), math.sin(th)
+        for a in np.linspace(0.02, 0.5 * math.pi - 0.02, 120):
+            a_route = a if direction == "ccw" else 0.5 * math.pi - a  # dashes follow the route
+            u = np.mod(a_route * T / 2 - rs.dash_phase, period)
+            ang = t.turn * a
+            radial = np.array([e0[0] * math.cos(ang) - e0[1] * math.sin(ang),
+                               e0[0] * math.sin(ang) + e0[1] * math.cos(ang)])
+            # both white lines: the inner one is a thick arc about the corner
+            for kind, r in (("white", T / 2 + rs.white_centre), ("white", T / 2 - rs.white_centre),
+                            ("yellow", T / 2)):
+                if kind == "yellow" and not (0.2 * rs.dash_on < u < 0.8 * rs.dash_on):
+                    continue
+                P = corner + r * radial
+                rel = np.array([c * (P[0] - x) + s * (P[1] - y), -s * (P[0] - x) + c * (P[1] - y)])
+                if np.hypot(*(rel - cam.mount.centre[:2])) > 0.6:
+                    continue
+                uv, ok = cam.ground_to_pixel(rel[None])
+                if not ok[0]:
+                    continue
+                px = img[round(uv[0, 1]), round(uv[0, 0])]
+                if kind == "white":
+                    assert px.min() > 5 * mat, (ds, a, px)
+                else:
+                    assert px[2] > 3 * px[0] and px[1] > 3 * mat, (ds, a, px)
+                seen[kind] += 1
+    assert seen["white"] >= 5 and seen["yellow"] >= 5, seen
+
+
 # ---------------------------------------------------------------------- configurations, video
 def test_families_vary_only_their_part() -> None:
     none = make_config(5, "none")
@@ -302,6 +349,19 @@ def test_video_and_truth_files(scene: Scene, tmp_path: Path) -> None:
         assert abs(float(r["d"])) < 0.07 and abs(float(r["phi"])) < 0.45
     f = frames[5].astype(float)
     assert 20 < f[-100:].mean() < 200 and f.std() > 15  # exposed, with contrast
+
+
+def test_fepilot_perceive_reads_the_files(scene: Scene, tmp_path: Path) -> None:
+    """The files are what ``fepilot perceive --video V --calibration DIR`` takes (no accuracy
+    claim here: that is the evaluation's job)."""
+    video, _ = write_video(scene, "ccw", tmp_path, duration=0.5, fps=20.0)
+    cal = write_calibration(scene, tmp_path)
+    out = tmp_path / "est.csv"
+    argv = ["perceive", "--video", str(video), "--calibration", str(cal), "--robot", ROBOT,
+            "--out", str(out)]
+    assert main(argv) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 10 and all(math.isfinite(float(r["d"])) for r in rows)
 
 
 def test_effects_keep_the_image_plausible(scene: Scene) -> None:

@@ -121,7 +121,7 @@ def _texture(cfg: WorldConfig, rng: np.random.Generator) -> WorldConfig:
         seam_depth=rng.uniform(0.3, 0.9), white_rgb=white,
         yellow_hsv=(rng.uniform(36, 58), rng.uniform(0.65, 0.95), rng.uniform(0.75, 0.95)),
         yellow_hue_spread=rng.uniform(0, 5), paint_mottle=rng.uniform(0.02, 0.12),
-        edge_rag=rng.uniform(0.0005, 0.0025), wear=rng.uniform(0, 0.12),
+        edge_rag=rng.uniform(0.0003, 0.0015), wear=rng.uniform(0, 0.12),
         gaps=rng.uniform(0, 0.04), floor=floor,
         floor_rgb=tuple(float(c) for c in floor_rgb),  # type: ignore[arg-type]
         offroad_tile=OFFROAD_TILES[int(rng.integers(len(OFFROAD_TILES)))],

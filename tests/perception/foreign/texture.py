@@ -112,7 +112,7 @@ class Look:
     yellow_hue_spread : hue variation (deg) along the yellow tape
     paint_mottle : relative brightness variation of the tape
     edge_rag : amplitude of ragged tape edges, m
-    wear : fraction of the tape worn away in small patches
+    wear : fraction of the tape scuffed thin in small patches (the mat shows through)
     gaps : fraction of the tape missing in torn gaps of a few cm
     floor : one of ``FLOORS``
     floor_rgb : base colour of the floor
@@ -131,7 +131,7 @@ class Look:
     yellow_hsv: tuple[float, float, float] = (47.0, 0.85, 0.92)
     yellow_hue_spread: float = 3.0
     paint_mottle: float = 0.06
-    edge_rag: float = 0.0012
+    edge_rag: float = 0.0008
     wear: float = 0.04
     gaps: float = 0.01
     floor: str = "wood"
@@ -349,8 +349,9 @@ class GroundTexture:
         rag, wear, gap = n("rag"), n("wear"), n("gap")
         hue_mix = np.clip(0.5 + 0.5 * n("patch"), 0, 1)
         shade = 1 + lk.paint_mottle * n("mottle") + 0.5 * lk.paint_mottle * n("fine")
-        keep = (np.clip((_normal_quantile(1 - lk.wear) - wear) / 0.3, 0, 1)
-                * np.clip((_normal_quantile(1 - lk.gaps) - gap) / 0.15, 0, 1))
+        scuffed = np.clip((wear - _normal_quantile(1 - lk.wear)) / 0.3, 0, 1)  # thin paint
+        keep = ((1 - 0.65 * scuffed)
+                * np.clip((_normal_quantile(1 - lk.gaps) - gap) / 0.15, 0, 1))  # torn off
         cw = np.zeros(X.shape, np.float32)
         cy = np.zeros(X.shape, np.float32)
         period = rs.dash_on + rs.dash_off
