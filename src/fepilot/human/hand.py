@@ -150,17 +150,16 @@ def hand_frame(
     geo = geometry or HandGeometry()
     P = _as_points(points, geo).reshape(-1, 21, 3)
     rel = P - P[:, WRIST : WRIST + 1]  # (N, 21, 3)
-    palm = np.linalg.norm(rel[:, MIDDLE_MCP], axis=-1)  # (N,)
-    lateral = rel[:, INDEX_MCP] - rel[:, PINKY_MCP]
+    palm = np.sqrt(np.einsum("ni,ni->n", rel[:, MIDDLE_MCP], rel[:, MIDDLE_MCP]))  # (N,)
     if np.any(palm < 1e-9):
         raise ValueError("degenerate hand: wrist and middle knuckle coincide")
     y = rel[:, MIDDLE_MCP] / palm[:, None]
-    x = lateral - np.sum(lateral * y, axis=-1, keepdims=True) * y  # Gram-Schmidt
-    xn = np.linalg.norm(x, axis=-1, keepdims=True)
-    x = x / np.maximum(xn, 1e-12)
-    z = np.cross(x, y)
+    lateral = rel[:, INDEX_MCP] - rel[:, PINKY_MCP]
+    x = lateral - np.einsum("ni,ni->n", lateral, y)[:, None] * y  # Gram-Schmidt
+    x = x / np.maximum(np.sqrt(np.einsum("ni,ni->n", x, x)), 1e-12)[:, None]
+    z = x[:, [1, 2, 0]] * y[:, [2, 0, 1]] - x[:, [2, 0, 1]] * y[:, [1, 2, 0]]  # x cross y
     axes = np.stack([x, y, z], axis=1)  # (N, 3, 3)
-    local = np.einsum("nkj,nij->nik", axes, rel) / palm[:, None, None]
+    local = rel @ axes.transpose(0, 2, 1) / palm[:, None, None]
     return local, axes, palm
 
 
