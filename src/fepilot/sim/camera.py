@@ -402,8 +402,8 @@ class Camera:
 
 def paint_mask(polygons: list[Any], x0: float, y1: float, w: int, h: int, res: float,
                exact: bool = False) -> NDArray[np.uint8]:
-    """Coverage (h, w) uint8 (255 = fully painted) of ground polygons (world metres) on the
-    texture grid of ``build_texture`` (texel (0, 0) centred at (x0 + res/2, y1 - res/2)).
+    """Coverage (h, w) uint8 (255 = fully painted) of convex ground polygons (world metres)
+    on the texture grid of ``build_texture`` (texel (0, 0) centred at (x0 + res/2, y1 - res/2)).
 
     ``exact``: fill a 4 x 4 supersampled grid without anti-aliasing and average it. OpenCV's
     plain fill takes the samples from the rounded first to the rounded last vertex position,
@@ -421,9 +421,12 @@ def paint_mask(polygons: list[Any], x0: float, y1: float, w: int, h: int, res: f
         return np.round(px * (1 << shift)).astype(np.int32)
 
     mask = np.zeros((h * ss, w * ss), np.uint8)
-    if polygons:
-        cv2.fillPoly(mask, [poly_px(q) for q in polygons], (255,),
-                     lineType=cv2.LINE_8 if exact else cv2.LINE_AA, shift=shift)
+    if exact:  # one convex polygon at a time: their union, even where they overlap
+        for q in polygons:
+            cv2.fillConvexPoly(mask, poly_px(q), (255,), lineType=cv2.LINE_8, shift=shift)
+    elif polygons:  # one call (even-odd over overlapping polygons; the markings do not overlap)
+        cv2.fillPoly(mask, [poly_px(q) for q in polygons], (255,), lineType=cv2.LINE_AA,
+                     shift=shift)
     if exact:
         eroded = cv2.erode(mask, np.ones((2, 2), np.uint8))
         return np.asarray(cv2.resize(eroded, (w, h), interpolation=cv2.INTER_AREA), np.uint8)

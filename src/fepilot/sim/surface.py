@@ -154,7 +154,7 @@ def build_world_texture(mat: TrackLike, app: Appearance, look: Look) -> Texture:
                                res, exact=True) for color in ("white", "yellow")}
     road_polygons = getattr(mat, "road_polygons", None)
     if road_polygons is not None:  # a band along the road (a Mat)
-        mask = paint_mask(road_polygons(app.road_margin), x0, y1, w, h, res, exact=False)
+        mask = paint_mask(road_polygons(app.road_margin), x0, y1, w, h, res, exact=True)
         road = np.asarray(cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), 1.0),
                           np.float32)
     else:  # as build_texture: everything within road_margin of paint
