@@ -174,48 +174,66 @@ STRESS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 }
 
 
-def score(cfg: GestureConfig, variants: dict[str, Callable[[np.ndarray], np.ndarray]]
+def _label(rec: Any, image: np.ndarray) -> str:
+    if isinstance(rec, BeforeRecognizer):
+        hand, cmd = rec.detect(image)
+    else:
+        r = rec.detect(image)
+        hand, cmd = r.hand, r.command
+    return cmd.value if hand else "no_hand"
+
+
+def score(make: Callable[[], Any], variants: dict[str, Callable[[np.ndarray], np.ndarray]]
           ) -> tuple[int, int, int, int]:
     """(right, total, hands found in no-hand pictures, no-hand pictures)."""
     right = total = fp = empty = 0
-    with GestureRecognizer(cfg, static_image_mode=True) as rec:
+    rec = make()
+    try:
         for row in ALL_LABELS:
             img = cv2.imread(row["path"])
             for mirror in (False, True):
                 base = cv2.flip(img, 1) if mirror else img
                 for transform in variants.values():
-                    r = rec.detect(transform(base))
-                    got = r.command.value if r.hand else "no_hand"
+                    got = _label(rec, transform(base))
                     right += got == row["command"]
                     total += 1
                     if row["command"] == "no_hand":
                         empty += 1
-                        fp += r.hand
+                        fp += got != "no_hand"
+    finally:
+        rec.close()
     return right, total, fp, empty
 
 
 def accuracy() -> None:
-    options = {
-        "first pass only (before)": GestureConfig(fallback=(), second_look=False),
-        "first pass at thresholds 0.2": GestureConfig(
+    def still(cfg: GestureConfig) -> Callable[[], GestureRecognizer]:
+        return lambda: GestureRecognizer(cfg, static_image_mode=True)
+
+    options: dict[str, Callable[[], Any]] = {
+        "before (one pass, earlier thumb rule)": lambda: BeforeRecognizer(static_image_mode=True),
+        "first pass only, new rule and table": still(GestureConfig(fallback=(),
+                                                                   second_look=False)),
+        "first pass at thresholds 0.2": still(GestureConfig(
             fallback=(), second_look=False, min_detection_confidence=0.2,
-            min_tracking_confidence=0.2),
-        **{f"fallback {name} only": GestureConfig(fallback=(name,), second_look=False)
+            min_tracking_confidence=0.2)),
+        **{f"fallback {name} only": still(GestureConfig(fallback=(name,), second_look=False))
            for name in ("low_threshold", "mirror", "pad", "downscale", "swap_channels")},
-        "fallback downscale, swap_channels": GestureConfig(
-            fallback=("downscale", "swap_channels"), second_look=False),
-        "default, without second look": GestureConfig(second_look=False),
-        "default": GestureConfig(),
+        "fallback downscale, swap_channels": still(GestureConfig(
+            fallback=("downscale", "swap_channels"), second_look=False)),
+        "default, without second look": still(GestureConfig(second_look=False)),
+        "default": still(GestureConfig()),
+        "default + pad (not chosen)": still(GestureConfig(
+            fallback=(*GestureConfig().fallback, "pad"))),
     }
     photos = {"photo": lambda im: im}
     print("== accuracy (right / images; false hands / no-hand images)")
-    print(f"{'option':38s}{'photos+mirrors':>18s}{'held-out':>18s}{'colour casts':>18s}")
-    for name, cfg in options.items():
+    print(f"{'option':40s}{'photos+mirrors':>16s}{'held-out':>18s}{'colour casts':>18s}")
+    for name, make in options.items():
         cols = []
         for variants in (photos, HELD_OUT, STRESS):
-            r, t, fp, e = score(cfg, variants)
+            r, t, fp, e = score(make, variants)
             cols.append(f"{r}/{t}; {fp}/{e}")
-        print(f"{name:38s}" + "".join(f"{c:>18s}" for c in cols), flush=True)
+        print(f"{name:40s}{cols[0]:>16s}{cols[1]:>18s}{cols[2]:>18s}", flush=True)
 
 
 def main() -> None:
