@@ -280,3 +280,23 @@ def test_the_other_direction_keeps_the_mat() -> None:
     xy, _ = cw.centre_point(np.linspace(0, cw.length, 50))
     lp = w.track.lane_pose(xy[:, 0], xy[:, 1], np.zeros(50))
     np.testing.assert_allclose(lp.d, -w.geometry.lane_offset, atol=1e-9)
+
+
+def test_road_band_is_the_union_of_its_pieces() -> None:
+    # a wide margin: the straights' bands overlap inside the corners; the road stays whole
+    from fepilot.sim.camera import paint_mask
+
+    w = draw_world(np.random.default_rng(0), FAST)
+    polys = w.mat.road_polygons(0.3)
+    res = 0.01
+    xmin, ymin, xmax, ymax = w.mat.bounds()
+    W, H = int((xmax - xmin + 1) / res), int((ymax - ymin + 1) / res)
+    mask = paint_mask(polys, xmin - 0.5, ymax + 0.5, W, H, res, exact=True)
+    for i in range(len(w.track.L)):
+        c = w.track.arc_centre(i)
+        if c is None:
+            continue
+        # 5 cm beyond the corner's centre, away from the road: inside both straights' bands
+        mid, _ = w.track.centre_point(w.track.s0[i] + 0.5 * w.track.L[i])
+        p = np.asarray(c) - 0.05 * (mid - c) / np.hypot(*(mid - c))
+        assert mask[int((ymax + 0.5 - p[1]) / res), int((p[0] - xmin + 0.5) / res)] == 255

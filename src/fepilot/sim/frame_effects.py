@@ -115,6 +115,8 @@ class FrameEffects:
         self.room = tuple(float(v) for v in room)
         self.shape = (calibration.height, calibration.width, 3)
         self.horizon_row = int(min(max(horizon_row, 0), calibration.height - 1))
+        self._floor_top = self.horizon_row
+        self._jpeg_top = (self.horizon_row // 16) * 16
         self._fx = float(calibration.K[0, 0])
         self._px_per_m = _forward_flow(calibration)  # (H,) vertical px per metre driven
         H, W = calibration.height, calibration.width
@@ -175,13 +177,19 @@ class FrameEffects:
         to ``img`` itself (saves a copy when the caller owns the frame).
         """
         fd = fd or FrameDraw()
+        top = self._floor_top  # rows above only show the background: blurs start here
         if fd.glare is not None:
             img = self._glare(img if inplace else img.copy(), fd.glare)
         if motion is not None and fd.exposure_time > 0:
             img = self._motion_blur(img, motion, fd.exposure_time)
         if fd.blur_sigma >= 0.1:
             k = 2 * math.ceil(2.5 * fd.blur_sigma) + 1  # truncated at 2.5 sigma, as Camera
-            img = np.asarray(cv2.GaussianBlur(img, (k, k), fd.blur_sigma), np.uint8)
+            lo = max(top - k, 0)
+            blurred = cv2.GaussianBlur(img[lo:], (k, k), fd.blur_sigma)
+            out = np.empty_like(img)
+            out[:top] = img[:top]
+            out[top:] = blurred[top - lo :]
+            img = out
         img = self._lighting(img, fd)
         if self._noise is not None and fd.noise_sigma > 0.05:
             k, oy, ox = fd.noise_pick
@@ -190,9 +198,14 @@ class FrameEffects:
             img = np.asarray(cv2.addWeighted(img, 1.0, self._noise[k, oy : oy + H, ox : ox + W],
                                              a, -128.0 * a), np.uint8)
         if fd.jpeg_quality < 100:
-            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, fd.jpeg_quality])
+            # from the horizon's 16-px block row down: the same blocks as a whole-frame JPEG
+            j0 = self._jpeg_top
+            ok, buf = cv2.imencode(".jpg", img[j0:], [cv2.IMWRITE_JPEG_QUALITY, fd.jpeg_quality])
             if ok:
-                img = np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), np.uint8)
+                out = np.empty_like(img)
+                out[:j0] = img[:j0]
+                out[j0:] = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+                img = out
         return np.asarray(img, np.uint8)
 
     def lut(self, fd: FrameDraw) -> NDArray[np.uint8] | None:
@@ -238,15 +251,16 @@ class FrameEffects:
         v, omega = motion
         kx = max(1, round(abs(omega) * t_exp * self._fx))  # yaw: horizontal, uniform
         # forward: vertical, per row, lengths rounded to steps of about sqrt(2) (few bands)
-        ky = _LENGTHS[np.searchsorted(_LENGTHS, abs(v) * t_exp * self._px_per_m)
-                      .clip(0, len(_LENGTHS) - 1)]
+        steps = np.interp(abs(v) * t_exp * self._px_per_m, _LENGTHS, np.arange(len(_LENGTHS)))
+        ky = _LENGTHS[np.rint(steps).astype(int)]  # the nearer of the two lengths around
         if kx == 1 and ky.max() == 1:
             return img
-        if ky.max() == 1:
-            return np.asarray(cv2.blur(img, (kx, 1)), np.uint8)
+        top = self._floor_top  # the background above does not blur (it is smooth)
+        ky[:top] = 1
         out = np.empty_like(img)
+        out[:top] = img[:top]
         H = img.shape[0]
-        starts = np.flatnonzero(np.diff(ky, prepend=-1))
+        starts = top + np.flatnonzero(np.diff(ky[top:], prepend=-1))
         for i, r0 in enumerate(starts):  # bands of rows with one vertical length
             r1 = int(starts[i + 1]) if i + 1 < len(starts) else H
             k = int(ky[r0])
@@ -259,7 +273,7 @@ class FrameEffects:
         return out
 
 
-_LENGTHS = np.array([1, 1, 2, 3, 4, 6, 8, 11, 16, 23, 32, 45, 64])  # box lengths, px
+_LENGTHS = np.array([1, 2, 3, 4, 6, 8, 11, 16, 23, 32, 45, 64, 90, 128])  # box lengths, px
 
 
 def _forward_flow(cal: CameraCalibration) -> NDArray[np.float64]:
