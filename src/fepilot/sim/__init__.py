@@ -1,5 +1,9 @@
 """The simulated testbed: track geometry, vehicle, onboard camera and the Gymnasium environment.
 
+Randomized worlds for robustness tests (mats, cameras, rooms, per-frame effects) are in
+``fepilot.sim.randomize``; continuous driving sequences with ground truth in
+``fepilot.sim.sequence``.
+
 Importing this package registers ``fepilot/LaneFollowing-v0`` with Gymnasium (by entry-point
 string: the environment module itself is imported only by ``gymnasium.make``).
 """
