@@ -18,7 +18,7 @@ from tests.perception.foreign.effects import Photometry
 from tests.perception.foreign.lens import CameraModel, Lens, Mount, calibrate
 from tests.perception.foreign.render import Renderer
 from tests.perception.foreign.scenario import CHOICES, FAMILIES
-from tests.perception.foreign.texture import RADIANCE_SCALE
+from tests.perception.foreign.texture import RADIANCE_SCALE, Shadow
 from tests.perception.foreign.video import (
     TRUTH_COLUMNS,
     Scene,
@@ -372,3 +372,19 @@ def test_effects_keep_the_image_plausible(scene: Scene) -> None:
     assert a.dtype == np.uint8 and np.array_equal(a, b) and not np.array_equal(a, c)
     assert 0.5 < np.abs(a.astype(float) - c).mean() < 12  # noise, not a different picture
     assert abs(a.astype(float).mean() - c.astype(float).mean()) < 1.0
+
+
+def test_shadows_and_auto_exposure(scene: Scene) -> None:
+    for box in (False, True):
+        sh = Shadow(1.0, 2.0, 0.3, 0.1, 0.5, 0.6, 0.04, box)
+        f = sh.factor(np.array([1.0, 1.0 + 0.3 * math.cos(0.5), 3.0], np.float32),
+                      np.array([2.0, 2.0 + 0.3 * math.sin(0.5), 2.0], np.float32))
+        assert f[0] == pytest.approx(0.4) and f[1] == pytest.approx(0.7, abs=0.01)
+        assert f[2] == 1.0  # inside, on the edge (half the penumbra), far away
+    img = scene.renderer.render(*scene.world.pose_at(1.0, 0.0, 0.0, "ccw"))
+    photo = Photometry(auto_exposure=1.0, exposure_wobble=0.0, read_noise=0.0, shot_noise=0.0,
+                       glare=0.0)
+    ae = replace(scene, config=replace(scene.config, photo=photo))
+    bright = ae.imaging(np.random.default_rng(0)).apply(img, (0, 0, 0), 0.0, 0.0, 0.0)
+    dark = ae.imaging(np.random.default_rng(0)).apply(img // 4, (0, 0, 0), 0.0, 0.0, 0.0)
+    assert abs(float(bright.mean()) - float(dark.mean())) < 3  # full auto-exposure: compensated

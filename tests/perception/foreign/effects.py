@@ -30,6 +30,14 @@ class Photometry:
     ----------
     exposure : float
         Gain from radiance to sensor signal (1 puts a lamp-lit white tape near full scale).
+    auto_exposure : float
+        Strength of the auto-exposure in [0, 1]: the gain is multiplied by
+        ``(ae_target / mean signal) ** auto_exposure``, followed with a lag of ``ae_lag`` s
+        (a dark view is brightened, so the white tape may clip).
+    ae_target : float
+        Mean signal the auto-exposure aims at (linear).
+    ae_lag : float
+        Time constant of the auto-exposure, s.
     exposure_wobble, exposure_period : float
         Relative amplitude and period (s) of auto-exposure hunting.
     white_balance : (float, float, float)
@@ -61,6 +69,9 @@ class Photometry:
     """
 
     exposure: float = 1.0
+    auto_exposure: float = 0.5
+    ae_target: float = 0.12
+    ae_lag: float = 0.3
     exposure_wobble: float = 0.04
     exposure_period: float = 5.0
     white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
@@ -78,13 +89,15 @@ class Photometry:
     jpeg_quality: int = 80
 
     def __post_init__(self) -> None:
-        for name in ("exposure", "exposure_period", "gamma", "glare_size"):
+        for name in ("exposure", "exposure_period", "gamma", "glare_size", "ae_target", "ae_lag"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"Photometry.{name} must be positive")
         for name in ("exposure_wobble", "saturation", "vignetting", "glare", "veil",
                      "exposure_time", "defocus", "read_noise", "shot_noise", "chroma_noise"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"Photometry.{name} must be non-negative")
+        if not 0 <= self.auto_exposure <= 1:
+            raise ValueError("Photometry.auto_exposure must be in [0, 1]")
         if not 10 <= self.jpeg_quality <= 100:
             raise ValueError("Photometry.jpeg_quality must be in [10, 100]")
 
@@ -114,6 +127,7 @@ class Imaging:
         wb = np.asarray(photo.white_balance[::-1], np.float32)  # B, G, R
         self.gain_map = (vig[..., None] * wb).astype(np.float32)
         self.phase = rng.uniform(0, 2 * math.pi)
+        self._ae: tuple[float, float] | None = None  # (time, auto-exposure factor)
         # image motion (px) per metre forward and per radian of turn, at a floor point ahead
         g0 = np.array([[camera.mount.x + 0.25, 0.0]])
         p0, _ = camera.ground_to_pixel(g0)
@@ -157,7 +171,7 @@ class Imaging:
             img += np.float32(p.veil * float(img.mean()))
         img = self._blur(img, v, omega)
         img *= self.gain_map
-        img *= np.float32(self.exposure_at(t))
+        img *= np.float32(self.exposure_at(t) * self._auto_exposure(img, t))
         self._noise(img)
         if p.saturation != 1.0:
             luma = cv2.transform(img, np.array([[0.114, 0.587, 0.299]], np.float32))
@@ -167,6 +181,21 @@ class Imaging:
         out = cv2.convertScaleAbs(img, alpha=255.0)
         ok, enc = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(p.jpeg_quality)])
         return cv2.imdecode(enc, cv2.IMREAD_COLOR) if ok else out
+
+    def _auto_exposure(self, img: F32, t: float) -> float:
+        """The auto-exposure factor at time t, from the mean of the frame about to be taken."""
+        p = self.photo
+        if p.auto_exposure == 0:
+            return 1.0
+        mean = max(1e-4, float(img[::8, ::8].mean()) * self.exposure_at(t))
+        want = (p.ae_target / mean) ** p.auto_exposure
+        if self._ae is None:
+            f = want
+        else:
+            t0, f0 = self._ae
+            f = f0 + (want - f0) * (1 - math.exp(-max(0.0, t - t0) / p.ae_lag))
+        self._ae = (t, f)
+        return f
 
     def _add_glare(self, img: F32, u: float, v: float, amp: float) -> None:
         su, sv = self._sprite_sigma

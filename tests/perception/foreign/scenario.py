@@ -2,8 +2,9 @@
 
 Families: ``geometry`` (map, lane and line widths, dashes), ``texture`` (materials, paint
 colours and wear, floor, off-road tiles, clutter, room size), ``lighting`` (lamps, ambient,
-exposure, white balance, glare, blur, noise, gamma, JPEG), ``camera`` (image size, field of
-view, lens distortion, principal point, height, pitch, roll, yaw, calibration error).
+shadows, exposure and auto-exposure, white balance, glare, blur, noise, gamma, JPEG),
+``camera`` (image size, field of view, lens distortion, principal point, height, pitch,
+roll, yaw, calibration error).
 ``make_config(seed, family)`` draws the named family (or all of them for ``"all"``, none for
 ``"none"``) from the seed and keeps the others nominal; each family has its own child seed,
 so a family's draw does not depend on which others are drawn.
@@ -20,7 +21,7 @@ import numpy as np
 
 from .effects import Photometry
 from .lens import Lens, Mount
-from .texture import FLOORS, OFFROAD_TILES, Lamp, Look
+from .texture import FLOORS, OFFROAD_TILES, Lamp, Look, Shadow
 from .world import MAPS, RoadSpec
 
 FAMILIES = ("geometry", "texture", "lighting", "camera")
@@ -29,13 +30,15 @@ CHOICES = (*FAMILIES, "all", "none")
 
 @dataclass(frozen=True)
 class Lighting:
-    """The room's light. Lamp positions are fractions of the map's extent (x, y); powers and
-    the ambient light are rescaled when built so that the mean irradiance on the road is 1."""
+    """The room's light. Lamp and shadow positions are fractions of the map's extent (x, y);
+    lamp powers and the ambient light are rescaled when built so that the mean irradiance on
+    the road is 1 (before shadows)."""
 
     lamps: tuple[Lamp, ...] = (Lamp(0.3, 0.4, 2.2, 1.0), Lamp(0.75, 0.6, 2.3, 0.8))
     ambient: tuple[float, float, float] = (0.4, 0.4, 0.4)
     gradient: tuple[float, float] = (0.0, 0.0)  # relative change per metre in X and Y
     wall_brightness: float = 0.55
+    shadows: tuple[Shadow, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -140,10 +143,15 @@ def _lighting(cfg: WorldConfig, rng: np.random.Generator) -> WorldConfig:
                   for _ in range(int(rng.integers(1, 5))))
     a = rng.uniform(0.15, 0.6)
     amb = tuple(a * c for c in _colour_temperature(rng, 0.6))
+    shadows = tuple(Shadow(rng.uniform(0, 1), rng.uniform(0, 1), rng.uniform(0.1, 0.5),
+                           rng.uniform(0.05, 0.3), rng.uniform(0, math.pi), rng.uniform(0.2, 0.7),
+                           rng.uniform(0.02, 0.15), bool(rng.random() < 0.5))
+                    for _ in range(int(rng.integers(0, 4))))
     light = Lighting(lamps, amb, (rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15)),  # type: ignore[arg-type]
-                     rng.uniform(0.3, 0.9))
+                     rng.uniform(0.3, 0.9), shadows)
     photo = Photometry(
         exposure=float(math.exp(rng.uniform(math.log(0.6), math.log(1.6)))),
+        auto_exposure=rng.uniform(0, 1), ae_target=rng.uniform(0.08, 0.2),
         exposure_wobble=rng.uniform(0, 0.1), exposure_period=rng.uniform(2, 10),
         white_balance=(rng.uniform(0.82, 1.18), 1.0, rng.uniform(0.82, 1.18)),
         saturation=rng.uniform(0.7, 1.3), vignetting=rng.uniform(0, 0.6),

@@ -9,7 +9,7 @@ What is drawn: the floor (wood, concrete, carpet, green mat or black mat) with t
 on it (black rubber mats with puzzle seams under the road, off-road tiles around it), the
 road paint (solid white lines, dashed yellow centre line: ragged edges, wear, torn gaps,
 mottled colour), flat clutter (duckies, cones, boxes) off the road, and the floor's lighting
-(ceiling lamps with inverse-cube falloff, coloured, plus a gradient), baked in.
+(ceiling lamps with inverse-cube falloff, coloured, a gradient, soft shadows), baked in.
 """
 
 from __future__ import annotations
@@ -165,17 +165,47 @@ class Lamp:
     rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
 
+@dataclass(frozen=True)
+class Shadow:
+    """A soft shadow on the floor (of furniture or a person out of view): an ellipse or a
+    box centred at (x, y) (m, world) with half-axes ``a``, ``b`` (m) turned by ``angle`` (rad),
+    removing ``depth`` of the irradiance inside, with a penumbra ``soft`` (m) wide."""
+
+    x: float
+    y: float
+    a: float
+    b: float
+    angle: float
+    depth: float
+    soft: float
+    box: bool = False
+
+    def factor(self, X: F32, Y: F32) -> F32:
+        """Irradiance factor (rows, cols) in (1 - depth, 1]."""
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        qx, qy = c * (X - self.x) + s * (Y - self.y), -s * (X - self.x) + c * (Y - self.y)
+        if self.box:
+            inside = np.maximum(np.abs(qx) - self.a, np.abs(qy) - self.b)  # m outside the box
+        else:
+            inside = (np.sqrt((qx / self.a) ** 2 + (qy / self.b) ** 2) - 1) * min(self.a, self.b)
+        t = np.clip(0.5 - inside / self.soft, 0.0, 1.0)
+        return (1.0 - self.depth * t * t * (3 - 2 * t)).astype(np.float32)
+
+
 def irradiance(X: F32, Y: F32, lamps: tuple[Lamp, ...], ambient: tuple[float, float, float],
-               gradient: tuple[float, float]) -> F32:
+               gradient: tuple[float, float], shadows: tuple[Shadow, ...] = ()) -> F32:
     """Irradiance (rows, cols, 3; B, G, R) of the floor: ambient + lamps (h / r)^3, times a
-    linear gradient ``1 + gx X + gy Y``."""
+    linear gradient ``1 + gx X + gy Y`` and the shadows' factors."""
     out = np.empty((*X.shape, 3), np.float32)
     out[:] = np.asarray(ambient[::-1], np.float32)
     for lp in lamps:
         r2 = (X - lp.x) ** 2 + (Y - lp.y) ** 2 + lp.height ** 2
         fall = (lp.power * lp.height ** 3) / (r2 * np.sqrt(r2))  # point source: E ~ cos / r^2
         out += fall[..., None] * np.asarray(lp.rgb[::-1], np.float32)
-    out *= np.clip(1.0 + gradient[0] * X + gradient[1] * Y, 0.3, 3.0)[..., None]
+    g = np.clip(1.0 + gradient[0] * X + gradient[1] * Y, 0.3, 3.0).astype(np.float32)
+    for sh in shadows:
+        g *= sh.factor(X, Y)
+    out *= g[..., None]
     return out
 
 
@@ -194,19 +224,20 @@ class GroundTexture:
         Floor beyond the tile grid on every side, m.
     levels : int
         Number of pyramid levels (each half the size of the previous).
+    shadows : tuple of Shadow
     """
 
     def __init__(self, world: World, look: Look, lamps: tuple[Lamp, ...],
                  ambient: tuple[float, float, float], gradient: tuple[float, float],
                  rng: np.random.Generator, res: float = 0.002, margin: float = 2.0,
-                 levels: int = 6) -> None:
+                 levels: int = 6, shadows: tuple[Shadow, ...] = ()) -> None:
         self.world, self.look, self.res = world, look, float(res)
         sx, sy = world.size
         self.x0, self.y0 = -margin, -margin
         self.shape = (math.ceil((sy + 2 * margin) / res),
                       math.ceil((sx + 2 * margin) / res))
         self._rng = rng
-        self._lighting = (lamps, ambient, gradient)
+        self._lighting = (lamps, ambient, gradient, shadows)
         base = self._build()
         self._draw_clutter(base)
         self.levels: list[NDArray[np.uint16]] = [base]

@@ -21,7 +21,7 @@ import csv
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -76,8 +76,10 @@ def build_scene(cfg: WorldConfig) -> Scene:
     k = 1.0 / float(E.mean())
     lamps = tuple(Lamp(lp.x, lp.y, lp.height, lp.power * k, lp.rgb) for lp in lamps)
     ambient = tuple(a * k for a in li.ambient)
+    shadows = tuple(replace(sh, x=sh.x * sx, y=sh.y * sy) for sh in li.shadows)
     ground = GroundTexture(world, cfg.look, lamps, ambient, li.gradient,  # type: ignore[arg-type]
-                           _rng(cfg.seed, 1), res=cfg.texel, margin=cfg.wall_radius + 0.3)
+                           _rng(cfg.seed, 1), res=cfg.texel, margin=cfg.wall_radius + 0.3,
+                           shadows=shadows)
     camera = CameraModel(cfg.lens, cfg.mount)
     pano = Panorama(_rng(cfg.seed, 2), cfg.mount.height, cfg.wall_radius, li.wall_brightness)
     cal = calibrate(calibration_camera(camera, *cfg.calib_error), _rng(cfg.seed, 3))
