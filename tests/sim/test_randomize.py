@@ -300,3 +300,18 @@ def test_road_band_is_the_union_of_its_pieces() -> None:
         mid, _ = w.track.centre_point(w.track.s0[i] + 0.5 * w.track.L[i])
         p = np.asarray(c) - 0.05 * (mid - c) / np.hypot(*(mid - c))
         assert mask[int((ymax + 0.5 - p[1]) / res), int((p[0] - xmin + 0.5) / res)] == 255
+
+
+def test_world_as_an_environment_camera() -> None:
+    from fepilot.sim.env import LaneFollowingEnv
+
+    w = draw_world(np.random.default_rng(1), TRAIN.only("lighting", "effects"))
+    cam = w.as_camera()
+    assert cam.calibration is w.reported
+    env = LaneFollowingEnv(track=w.track, camera=cam, max_steps=3)
+    obs, _ = env.reset(seed=0)
+    assert obs["image"].shape == (480, 640, 3)
+    x, y, th = w.track.pose_at(0.5)
+    rng = np.random.default_rng(2)
+    assert np.array_equal(cam.render(w.track, x, y, th, rng),
+                          w.render(x, y, th, np.random.default_rng(2)))

@@ -48,7 +48,7 @@ from fepilot.sim.surface import Look, background_panorama, build_world_texture, 
 from fepilot.sim.track import Track, TrackGeometry
 
 __all__ = ["FAMILIES", "HELD_OUT", "HELD_OUT_SEEDS", "NOMINAL", "TRAIN", "Randomization", "World",
-           "draw_world"]
+           "WorldCamera", "draw_world"]
 
 
 # ---------------------------------------------------------------------------------- the world
@@ -120,6 +120,13 @@ class World:
             self._other[bool(clockwise)] = Track.loop(self.geometry, clockwise=bool(clockwise))
         return self._other[bool(clockwise)]
 
+    def as_camera(self) -> WorldCamera:
+        """This world as a ``Camera``-like sensor for ``LaneFollowingEnv(camera=...)`` or
+        ``fepilot.experiments.vision.VisionSensor``: ``render(track, x, y, theta, rng)``
+        renders this world (the track argument is not used: pass ``world.track``), and its
+        ``calibration`` is the *reported* one, which those give the estimator by default."""
+        return WorldCamera(self)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain data of everything drawn (for the configuration a run writes)."""
         return {
@@ -136,6 +143,20 @@ class World:
             "max_range": self.appearance.max_range,
             "room": list(self.room),
         }
+
+
+class WorldCamera:
+    """A world seen through the ``Camera.render(track, x, y, theta, rng)`` interface (see
+    ``World.as_camera``)."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self.calibration = world.reported
+
+    def render(self, track: Any, x: float, y: float, theta: float,
+               rng: np.random.Generator | None = None) -> NDArray[np.uint8]:
+        """``world.render(x, y, theta, rng)``."""
+        return self.world.render(x, y, theta, rng)
 
 
 def draw_world(rng: np.random.Generator, ranges: Randomization = TRAIN) -> World:
