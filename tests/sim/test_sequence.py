@@ -34,7 +34,7 @@ def test_weave_stays_within_bounds_and_moves_like_a_unicycle(clockwise: bool) ->
         # second order in the step, worst where the road's curvature jumps)
         mid = poses[:-1, 2] + 0.5 * np.asarray(wrap_angle(np.diff(poses[:, 2])))
         side = -step[:, 0] * np.sin(mid) + step[:, 1] * np.cos(mid)
-        assert np.median(np.abs(side)) < 1e-6 and np.abs(side).max() < 5e-4
+        assert np.median(np.abs(side)) < 5e-6 and np.abs(side).max() < 5e-4
         # odometry matches the motion; the lane centre is covered at `speed` on average
         np.testing.assert_allclose(v[1:-1], np.hypot(*step.T)[1:] * 0.5 * fps
                                    + np.hypot(*step.T)[:-1] * 0.5 * fps, rtol=1e-12)

@@ -83,8 +83,9 @@ def weave_path(track: Track, n: int, rng: np.random.Generator, *, fps: float = 2
 
     Starts at a random station of a loop and advances so that the right-lane centre line
     is covered at ``speed``. d(s) is a sum of three sinusoids with random phases and
-    amplitudes, scaled so that max |d| is 0.6-1.0 ``d_max``; the heading follows the path's
-    tangent, and the wavelengths are scaled until max |phi| is 0.6-1.0 ``phi_max`` (within 3 %).
+    amplitudes whose sum is 0.6-1.0 ``d_max`` (a bound of |d|); the heading follows the
+    path's tangent, and the wavelengths (0.5-2 m before scaling) are scaled so that the
+    largest |phi| of the drive comes nearest a drawn 0.6-1.0 ``phi_max``, never above it.
     """
     if n < 1 or not (fps > 0 and speed > 0 and d_max >= 0 and phi_max > 0):
         raise ValueError("weave_path needs n >= 1, fps > 0, speed > 0, d_max >= 0, phi_max > 0")
@@ -112,21 +113,18 @@ def weave_path(track: Track, n: int, rng: np.random.Generator, *, fps: float = 2
         behind, _ = track.centre_point(st - h, off + d_of(st - h))
         return xy, np.arctan2(ahead[:, 1] - behind[:, 1], ahead[:, 0] - behind[:, 0])
 
-    for _ in range(12):
-        # the weave's bounds over at least three of its longest wavelengths (also for short
-        # drives), sampled every 2 mm
-        span = max(float(s[-1]) - s0, 3.0 * float(wavelengths.max()))
-        grid = s0 + np.linspace(0.0, span, max(int(span / 0.002), 64))
-        raw = np.sum(amps * np.sin(2 * np.pi * (grid[:, None] - s0) / wavelengths + phases),
-                     axis=1)
-        scale = d_amp / max(float(np.max(np.abs(raw))), 1e-12)
-        gxy, gth = path(grid, wavelengths, scale)
+    # |d| <= d_amp whatever the phases; the wavelengths' scale is the one (of a geometric
+    # grid) whose largest |phi| over the drive comes nearest phi_goal without passing phi_max
+    scale = d_amp / float(np.sum(amps))
+    grid = np.concatenate([s, np.linspace(float(s[0]), float(s[-1]),
+                                          max(int((s[-1] - s[0]) / 0.002), 2) + 1)])
+    best, best_c = math.inf, 8.0
+    for c in np.geomspace(0.25, 8.0, 41):
+        gxy, gth = path(grid, wavelengths * c, scale)
         worst = float(np.max(np.abs(track.lane_pose(gxy[:, 0], gxy[:, 1], gth).phi)))
-        if d_amp == 0 or abs(worst - phi_goal) <= 0.03 * phi_goal:
-            break
-        wavelengths = wavelengths * (worst / phi_goal)
-    if d_amp > 0 and worst > phi_max:
-        raise RuntimeError("weave_path: the heading bound could not be met")  # pragma: no cover
+        if worst <= phi_max and abs(worst - phi_goal) < best:
+            best, best_c = abs(worst - phi_goal), float(c)
+    wavelengths = wavelengths * best_c
     xy, theta = path(s, wavelengths, scale)
     poses = np.column_stack([xy, theta])
     if n == 1:
