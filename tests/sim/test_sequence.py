@@ -89,3 +89,12 @@ def test_write_sequence_round_trips(tmp_path: Path) -> None:
     pngs = write_sequence(w, tmp_path / "png", 0.2, None, np.random.default_rng(2),
                           video="frames")
     assert len(list(pngs.video.glob("*.png"))) == 4
+
+
+def test_short_drives_in_randomized_geometry_stay_within_bounds() -> None:
+    for seed in range(10):
+        w = draw_world(np.random.default_rng(seed), TRAIN.only("geometry"))
+        for n in (1, 10, 60):
+            poses, _, _ = weave_path(w.track, n, np.random.default_rng(seed))
+            lp = w.track.lane_pose(poses[:, 0], poses[:, 1], poses[:, 2])
+            assert np.abs(lp.d).max() <= 0.05 and np.abs(lp.phi).max() <= 0.3
