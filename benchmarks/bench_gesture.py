@@ -83,25 +83,33 @@ class BeforeRecognizer:
 
 
 def fps_side_by_side(paths: dict[str, Callable[[], Any]], frames: list[np.ndarray], n: int,
-                     rounds: int) -> dict[str, tuple[float, float]]:
-    """Frames/s of each path, timed in alternating rounds of n frames (the best round counts,
-    which discounts other load on a shared machine); also fallback passes per frame."""
+                     rounds: int) -> dict[str, tuple[float, float, float]]:
+    """Frames per second of each path, timed in alternating rounds of n frames.
+
+    Returns (frames per CPU second, frames per wall second, fallback passes per frame), the best
+    round of each. The process is pinned to one core, so its CPU time (all of MediaPipe's
+    threads) is the core's time spent on it; unlike wall time it does not count other programs
+    running on that core of a shared machine.
+    """
     recs = {k: make() for k, make in paths.items()}
-    best = dict.fromkeys(paths, 0.0)
+    cpu = dict.fromkeys(paths, 0.0)
+    wall = dict.fromkeys(paths, 0.0)
+    extra = dict.fromkeys(paths, 0.0)
     try:
         for rec in recs.values():
             for f in frames:
                 rec.process(f)  # warm-up
-        extra = {}
         for _ in range(rounds):
             for k, rec in recs.items():
                 before = _fallback_runs(rec)
-                t0 = time.perf_counter()
+                c0, t0 = time.process_time(), time.perf_counter()
                 for i in range(n):
                     rec.process(frames[(i // 15) % len(frames)])  # each picture 15 frames
-                best[k] = max(best[k], n / (time.perf_counter() - t0))
+                c1, t1 = time.process_time(), time.perf_counter()
+                cpu[k] = max(cpu[k], n / max(c1 - c0, 1e-9))
+                wall[k] = max(wall[k], n / (t1 - t0))
                 extra[k] = (_fallback_runs(rec) - before) / n
-        return {k: (best[k], extra[k]) for k in paths}
+        return {k: (cpu[k], wall[k], extra[k]) for k in paths}
     finally:
         for rec in recs.values():
             rec.close()
@@ -113,14 +121,15 @@ def _fallback_runs(rec: Any) -> int:
 
 
 def per_image_ms(make: Callable[[], Any]) -> float:
+    """CPU milliseconds per still image over the labelled photos."""
     rec = make()
     imgs = [cv2.imread(r["path"]) for r in ALL_LABELS]
     for im in imgs[:3]:
         rec.detect(im)
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     for im in imgs:
         rec.detect(im)
-    dt = (time.perf_counter() - t0) / len(imgs)
+    dt = (time.process_time() - c0) / len(imgs)
     rec.close()
     return dt * 1e3
 
@@ -150,13 +159,14 @@ def speed(n: int, rounds: int) -> None:
         "after (default)": GestureRecognizer,
     }
     print(f"== video mode, 640x480 frames, one core (cpu {cpu}), best of {rounds} rounds of "
-          f"{n} frames, frames/s (fallback passes per frame)")
-    print(f"{'':30s}" + "".join(f"{k:>26s}" for k in paths) + "   after/before")
+          f"{n} frames: frames per CPU second [per wall second] (fallback passes per frame)")
+    print(f"{'':30s}" + "".join(f"{k:>28s}" for k in paths) + "   after/before (CPU)")
     for sname, frames in sets.items():
         got = fps_side_by_side(paths, frames, n, rounds)
-        print(f"{sname:30s}" + "".join(f"{v:18.1f} ({e:4.2f})" for v, e in got.values())
+        print(f"{sname:30s}" + "".join(f"{c:11.1f} [{w:5.1f}] ({e:4.2f})" for c, w, e in
+                                       got.values())
               + f"   {got['after (default)'][0] / got['before (one pass)'][0]:.2f}", flush=True)
-    print("\n== still images (static mode), all 31 labelled photos, ms per image (best round)")
+    print("\n== still images (static mode), all 31 labelled photos, CPU ms per image (best round)")
     before = min(per_image_ms(lambda: BeforeRecognizer(static_image_mode=True))
                  for _ in range(rounds))
     after = min(per_image_ms(lambda: GestureRecognizer(static_image_mode=True))
