@@ -117,6 +117,22 @@ def test_road_shapes_move_change_points_closer() -> None:
     assert rs.prob[1] == pytest.approx(1.0)
 
 
+def test_unknown_speed_spreads_the_change_point() -> None:
+    # a distance driven with standard deviation sigma: the change point's position gains
+    # variance sigma^2 (independent: the variance of a sum), its mean moves by ds
+    rs = RoadShapes(np.array([0.0, 2.4]), np.array([0.0]), np.array([2.4]),
+                    step=0.02, n_cells=20, new_rate=0.0, jump=0.0, blur=0.0)
+    rs.prob[:] = 0.0
+    rs.prob[2 + 14] = 1.0  # lc = 0.30 m
+    rs.predict(0.02, spread=0.01)
+    lc = rs.lc[2:]
+    p = rs.prob[2:]
+    mean = float(p @ lc)
+    var = float(p @ (lc - mean) ** 2)
+    assert mean == pytest.approx(0.28, abs=1e-9)
+    assert var == pytest.approx(0.01**2, rel=1e-6)
+
+
 def _moments(f: HistogramLaneFilter) -> tuple[float, float, float, float]:
     b = f.belief
     md = float((b.sum(axis=1) * f.d_centres).sum())

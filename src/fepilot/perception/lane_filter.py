@@ -90,8 +90,9 @@ class LaneFilterConfig:
     shape_prune, shape_coarse : float, int
         Shape hypotheses scored per frame: those with prob >= prune x max, all pure pieces,
         and every coarse-th change point leaving the current piece.
-    free_speed : float
-        Speed assumed when the motion is unknown (``diffuse``), m/s.
+    free_speed, free_speed_sigma : float
+        Speed assumed when the motion is unknown (``diffuse``) and its uncertainty (the
+        change points ahead are blurred by ``free_speed_sigma x dt`` per frame), m/s.
     free_rate_d, free_rate_phi : float
         Standard deviation of the lateral and heading rates when the motion is unknown,
         m/s and rad/s: the belief spreads by ``rate x dt`` per frame.
@@ -122,6 +123,7 @@ class LaneFilterConfig:
     shape_prune: float = 1e-3
     shape_coarse: int = 3
     free_speed: float = 0.2
+    free_speed_sigma: float = 0.1
     free_rate_d: float = 0.1
     free_rate_phi: float = 1.5
     frame_dt: float = 0.05
@@ -137,7 +139,8 @@ class LaneFilterConfig:
             if not (not math.isnan(v) and v > 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be positive, got {v!r}")
         for name in ("sigma_d", "sigma_phi", "vote_floor", "change_max", "change_rate",
-                     "shape_blur", "shape_gain", "shape_prune", "free_speed", "free_rate_d",
+                     "shape_blur", "shape_gain", "shape_prune", "free_speed", "free_speed_sigma",
+                     "free_rate_d",
                      "free_rate_phi"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -255,7 +258,7 @@ class HistogramLaneFilter:
         kernels = (_gauss_kernel(max(sp, 1e-3)), _gauss_kernel(max(sd, 1e-3)))
         phi_mode = self.estimate().phi
         self._move(dt, c.free_speed, 0.0, kernels)
-        self.shapes.predict(c.free_speed * math.cos(phi_mode) * dt)
+        self.shapes.predict(c.free_speed * math.cos(phi_mode) * dt, c.free_speed_sigma * dt)
 
     def _move(self, dt: float, v: float, dphi: float,
               kernels: tuple[FloatArray, FloatArray]) -> None:

@@ -74,8 +74,12 @@ class RoadShapes:
         self.prob[h] += 1.0
         self.prob /= self.prob.sum()
 
-    def predict(self, ds: float) -> None:
-        """Drive ``ds`` metres along the lane (ds < 0 is treated as 0) and let shapes switch."""
+    def predict(self, ds: float, spread: float = 0.0) -> None:
+        """Drive ``ds`` metres along the lane (ds < 0 is treated as 0) and let shapes switch.
+
+        ``spread``: standard deviation of ``ds`` itself, m (an unknown speed); the change
+        points are blurred by it on top of the odometry noise.
+        """
         ds = max(float(ds), 0.0)
         p = self.prob
         pure = p[: self.K].copy()
@@ -95,7 +99,8 @@ class RoadShapes:
             shifted[:, : tail.shape[1]] = tail
             pure += np.bincount(self._to_pure, reached, minlength=self.K)
             trans = shifted
-            b = min(self.blur * ds / self.step, 0.3)  # odometry noise of the change point
+            # odometry noise of the change point, plus the spread of ds (variance 2 b cells^2)
+            b = min(self.blur * ds / self.step + 0.5 * (spread / self.step) ** 2, 0.3)
             if b > 0:
                 sm = (1 - 2 * b) * trans
                 sm[:, 1:] += b * trans[:, :-1]
