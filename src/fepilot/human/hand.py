@@ -12,14 +12,14 @@ or down, and a mirror image):
   orthogonal to ``y`` (so ``+x`` always points to the thumb side, whatever the chirality);
   unit length the palm length |0 -> 9|.
 * **index .. pinky** are extended when the tip is farther from the wrist than the middle joint
-  (PIP) by the factor ``finger_ratio``: |0 -> tip| / |0 -> PIP| (about 0.4-0.8 curled,
-  1.25-1.5 straight on the real photos).
+  (PIP) by the factor ``finger_ratio``: |0 -> tip| / |0 -> PIP| (0.47-0.83 curled,
+  1.23-1.47 straight on the labelled photos).
 * **thumb** is extended when its tip stands away from the rest of the hand: the distance from
   the thumb tip to the nearest joint (knuckle, PIP or DIP) of the four fingers is more than
   ``thumb_gap`` palm lengths. A thumb folded into a fist, laid along the index (ASL "A"),
   across the curled fingers (ASL "S", "I") or across the palm (ASL "B") touches the hand
-  (0.07-0.34 on the photos); a thumbs-up, a spread palm or a call sign holds it away (0.7 and
-  more).
+  (0.08-0.25 on the labelled fists and pinkies; 0.36 in MediaPipe's open-hand fixture, thumb
+  against the index); a thumbs-up or a call sign holds it away (0.70-1.18).
 
 Handedness (MediaPipe's label) does not enter the decision; it gives the chirality that tells
 whether the camera sees the palm or the back of the hand (:func:`palm_facing`).
