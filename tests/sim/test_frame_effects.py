@@ -1,4 +1,4 @@
-"""Per-frame effects against what each does physically, and the lens / background helpers."""
+"""Per-frame effects against what each does physically; the lens model and the background."""
 
 from __future__ import annotations
 
