@@ -29,6 +29,7 @@ import io
 import json
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -45,6 +46,19 @@ from tests.perception.foreign import FAMILIES, ROBOT, make_config
 from tests.perception.foreign.video import build_scene, write_calibration, write_video
 
 DEFAULT_SEEDS = (1, 2, 3)
+REPO = Path(__file__).resolve().parents[1]
+
+
+def code_version() -> dict[str, Any]:
+    """The repository commit and whether fepilot's sources differ from it (what was judged)."""
+    def git(*a: str) -> str:
+        try:
+            return subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True,
+                                  timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+    return {"commit": git("rev-parse", "HEAD"),
+            "src_modified": bool(git("status", "--porcelain", "--", "src"))}
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -170,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
           f"({args.jobs} jobs); errors over known frames after {args.skip:g} s; d in cm, "
           "phi in rad")
     print(f"{'':<24}" + "".join(f"{h:>8}" for h in HEADER[1:]))
-    result: dict[str, Any] = {"args": vars(args), "videos": {}, "pooled": {}}
+    result: dict[str, Any] = {"args": vars(args), "code": code_version(), "videos": {},
+                              "pooled": {}}
     for r in rows:
         m = metrics([r], args.skip)
         w = r["world"]
