@@ -84,3 +84,21 @@ def test_yaml_subset_and_errors(tmp_path: Path) -> None:
         CameraCalibration.load(tmp_path)
     with pytest.raises(FileNotFoundError):
         CameraCalibration.load(tmp_path / "nope")
+
+
+def test_uncalibrated_robot_falls_back_to_default_files(tmp_path: Path) -> None:
+    # Duckietown's rule, per file: <robot>.yaml, else default.yaml
+    cal = CameraCalibration.default()
+    cal.to_duckietown(tmp_path, "default")
+    other = CameraCalibration.from_fov(640, 480, 80.0)
+    other.to_duckietown(tmp_path, "bot7")
+    (tmp_path / "camera_extrinsic" / "bot7.yaml").unlink()  # only its intrinsics calibrated
+    mixed = CameraCalibration.load(tmp_path, "bot7")
+    assert mixed.camera_matrix == pytest.approx(other.camera_matrix)
+    assert mixed.homography == pytest.approx(cal.homography)
+    assert CameraCalibration.load(tmp_path, "nobody").camera_matrix == pytest.approx(
+        cal.camera_matrix)
+    for f in (tmp_path / "camera_intrinsic").glob("*.yaml"):
+        f.unlink()
+    with pytest.raises(FileNotFoundError, match=r"default\.yaml"):
+        CameraCalibration.load(tmp_path, "bot7")

@@ -174,7 +174,8 @@ class CameraCalibration:
         """Load from a Duckietown calibration directory.
 
         Looks for ``camera_intrinsic/<robot>.yaml`` and ``camera_extrinsic/<robot>.yaml`` under
-        ``directory`` (``robot`` defaults to the only file there, else ``default``), or for
+        ``directory``, each falling back to ``default.yaml`` in its folder as Duckietown does
+        (without ``robot``: the only file there, else ``default``), or for
         ``intrinsic.yaml`` / ``extrinsic.yaml`` directly inside it.
         """
         root = Path(directory)
@@ -389,8 +390,12 @@ def _matrix_data(value: Any, n: int | None, name: str, path: str | Path) -> tupl
 
 
 def _pick(folder: Path, robot: str | None) -> Path:
-    if robot is not None:
-        return folder / f"{robot}.yaml"
+    if robot is not None:  # Duckietown's rule: an uncalibrated robot uses default.yaml
+        for path in (folder / f"{robot}.yaml", folder / "default.yaml"):
+            if path.is_file():
+                return path
+        raise FileNotFoundError(f"no calibration for robot {robot!r} in {folder}: neither "
+                                f"{robot}.yaml nor default.yaml exists")
     files = sorted(folder.glob("*.yaml"))
     if len(files) == 1:
         return files[0]
