@@ -140,8 +140,7 @@ class LaneFilterConfig:
                 raise ValueError(f"LaneFilterConfig.{name} must be positive, got {v!r}")
         for name in ("sigma_d", "sigma_phi", "vote_floor", "change_max", "change_rate",
                      "shape_blur", "shape_gain", "shape_prune", "free_speed", "free_speed_sigma",
-                     "free_rate_d",
-                     "free_rate_phi"):
+                     "free_rate_d", "free_rate_phi"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be >= 0, got {v!r}")
