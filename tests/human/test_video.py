@@ -8,7 +8,6 @@ import threading
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
 
 from fepilot.human.gestures import GestureRecognizer
@@ -17,6 +16,7 @@ from fepilot.link.server import LinkServer
 from fepilot.rover.preferences import Preference
 
 from .conftest import HANDS
+from .photos import letterbox
 
 P = Preference
 
@@ -32,13 +32,6 @@ SEQUENCE = [
 FRAMES_EACH = 12
 
 
-def letterbox(img: np.ndarray, w: int = 640, h: int = 480) -> np.ndarray:
-    s = min(w / img.shape[1], h / img.shape[0])
-    small = cv2.resize(img, (int(img.shape[1] * s), int(img.shape[0] * s)))
-    out = np.full((h, w, 3), 255, np.uint8)
-    y, x = (h - small.shape[0]) // 2, (w - small.shape[1]) // 2
-    out[y : y + small.shape[0], x : x + small.shape[1]] = small
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -433,8 +433,10 @@ def paint_mask(polygons: list[Any], x0: float, y1: float, w: int, h: int, res: f
     return mask
 
 
-def build_texture(track: TrackLike, app: Appearance) -> Texture:
-    """Rasterize a track's markings into a top-down BGR texture (row 0 at the top, y up)."""
+def texture_frame(track: TrackLike, app: Appearance) -> tuple[float, float, int, int]:
+    """The texture grid over a track's bounds plus ``app.margin``: world x of column 0's left
+    edge, world y of row 0's top edge, width and height in texels (``app.texture_res`` each).
+    """
     xmin, ymin, xmax, ymax = track.bounds()
     res = app.texture_res
     x0, y0 = xmin - app.margin, ymin - app.margin
@@ -442,6 +444,13 @@ def build_texture(track: TrackLike, app: Appearance) -> Texture:
     w, h = math.ceil((x1 - x0) / res), math.ceil((y1 - y0) / res)
     if w * h > 60_000_000:
         raise ValueError(f"track texture of {w}x{h} pixels is too large; raise texture_res")
+    return x0, y1, w, h
+
+
+def build_texture(track: TrackLike, app: Appearance) -> Texture:
+    """Rasterize a track's markings into a top-down BGR texture (row 0 at the top, y up)."""
+    x0, y1, w, h = texture_frame(track, app)
+    res = app.texture_res
     rng = np.random.default_rng(app.seed)
 
     def mottled(color: BGR) -> NDArray[np.float32]:

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.sim.camera import Appearance, Texture, TrackLike, paint_mask
+from fepilot.sim.camera import Appearance, Texture, TrackLike, paint_mask, texture_frame
 
 F32 = NDArray[np.float32]
 Colour = tuple[float, float, float]  # BGR, 0..255
@@ -142,13 +142,8 @@ def build_world_texture(mat: TrackLike, app: Appearance, look: Look) -> Texture:
     """Rasterize ``mat`` with ``look`` into a top-down texture (the frame of ``build_texture``:
     ``app.texture_res`` per pixel, ``app.margin`` around the bounds, row 0 at the top)."""
     rng = np.random.default_rng(look.seed)
-    xmin, ymin, xmax, ymax = mat.bounds()
+    x0, y1, w, h = texture_frame(mat, app)
     res = app.texture_res
-    x0, y0 = xmin - app.margin, ymin - app.margin
-    x1, y1 = xmax + app.margin, ymax + app.margin
-    w, h = math.ceil((x1 - x0) / res), math.ceil((y1 - y0) / res)
-    if w * h > 60_000_000:
-        raise ValueError(f"track texture of {w}x{h} pixels is too large; raise texture_res")
     marks = mat.markings()
     paint = {color: paint_mask([m.polygon for m in marks if m.color == color], x0, y1, w, h,
                                res, exact=True) for color in ("white", "yellow")}
