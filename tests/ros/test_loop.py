@@ -17,17 +17,6 @@ from fepilot.ros.loop import CSV_EXTRA_COLUMNS, LED_BARRIER, LED_NORMAL, DriveLo
 from fepilot.rover.preferences import Preference
 
 
-@pytest.fixture(scope="module")
-def ctrl() -> Controller:
-    return Controller.from_preset("full_lap")
-
-
-@pytest.fixture(scope="module")
-def oracle() -> Controller:
-    """A second, independent controller instance to compute expected commands."""
-    return Controller.from_preset("full_lap")
-
-
 def _loop(ctrl: Controller, **cfg: object) -> DriveLoop:
     return DriveLoop(ctrl, NodeConfig(robot="testbot", **cfg), clock=lambda: 0.0)  # type: ignore[arg-type]
 

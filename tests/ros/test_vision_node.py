@@ -66,10 +66,6 @@ def robot_factory(rospy_client: Any) -> Iterator[Any]:
         b.close()
 
 
-@pytest.fixture(scope="module")
-def oracle() -> Controller:
-    return Controller.from_preset("full_lap")
-
 
 def _act(oracle: Controller, d: float, phi: float) -> tuple[float, float]:
     v, omega = oracle.act(np.array([d, phi]), Preference.FORWARD)

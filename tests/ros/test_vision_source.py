@@ -70,16 +70,6 @@ class RecordingEstimator(LanePoseEstimator):
         super().reset()
 
 
-@pytest.fixture(scope="module")
-def ctrl() -> Controller:
-    return Controller.from_preset("full_lap")
-
-
-@pytest.fixture(scope="module")
-def oracle() -> Controller:
-    """A second, independent controller instance to compute expected commands."""
-    return Controller.from_preset("full_lap")
-
 
 def _source(ctrl: Controller, estimator: LanePoseEstimator | None = None,
             **kw: Any) -> tuple[CameraPoseSource, DriveLoop]:
