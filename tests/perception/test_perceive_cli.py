@@ -34,3 +34,27 @@ def test_perceive_video(tmp_path: Path) -> None:
 
 def test_perceive_missing_video(tmp_path: Path) -> None:
     assert main(["perceive", "--video", str(tmp_path / "none.avi")]) == 2
+
+
+def test_perceive_with_a_geometry_file(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    tr = Track.loop()
+    cam = Camera()
+    video = tmp_path / "drive.avi"
+    vw = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 20.0, (640, 480))
+    for i in range(20):
+        vw.write(cam.render(tr, *tr.pose_at(0.01 * i, -0.03, 0.0)))
+    vw.release()
+    geo = tmp_path / "lane.toml"
+    geo.write_text("lane_width = 0.21\nwhite_width = 0.048\nyellow_width = 0.024\n"
+                   "corner_radius = 0.30\n")
+    out = tmp_path / "pose.csv"
+    assert main(["perceive", "--video", str(video), "--geometry", str(geo), "--fps", "20",
+                 "--out", str(out), "--no-progress"]) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [float(r["t"]) for r in rows[:3]] == [0.0, 0.05, 0.1]  # --fps sets the time step
+    assert np.median(np.abs([float(r["d"]) + 0.03 for r in rows[5:]])) < 0.02
+    known = sum(int(r["known"]) for r in rows)
+    assert f"20 frames, lane pose known in {known} " in capsys.readouterr().out
+    geo.write_text("lane_width = 0.21\nlane_widht = 0.2\n")  # a typo is named
+    assert main(["perceive", "--video", str(video), "--geometry", str(geo)]) == 2
+    assert "lane_widht" in capsys.readouterr().err

@@ -26,6 +26,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--overlay", help="write the overlay to this video (.avi/.mp4) or, for a "
                    "name ending in .png, the last overlay frame")
     p.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
@@ -57,7 +58,14 @@ def run(args: argparse.Namespace) -> int:
         writer.writerow(["frame", "t", "d", "phi", "confidence", "known"])
     vw = None
     png = args.overlay if args.overlay and args.overlay.lower().endswith(".png") else None
-    n = 0
+    from tqdm import tqdm
+
+    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if isinstance(source, str) else 0
+    if args.max_frames:
+        total = min(total, args.max_frames) if total > 0 else args.max_frames
+    bar = tqdm(total=total or None, desc="perceive", unit="frame",
+               disable=args.no_progress or not sys.stderr.isatty())
+    n = n_known = 0
     last_overlay = None
     try:
         while True:
@@ -84,9 +92,12 @@ def run(args: argparse.Namespace) -> int:
                     if cv2.waitKey(1) & 0xFF in (27, ord("q")):
                         break
             n += 1
+            n_known += bool(e.known)
+            bar.update(1)
             if args.max_frames and n >= args.max_frames:
                 break
     finally:
+        bar.close()
         cap.release()
         if vw is not None:
             vw.release()
@@ -99,5 +110,6 @@ def run(args: argparse.Namespace) -> int:
     if n == 0:
         print("fepilot perceive: no frames read", file=sys.stderr)
         return 1
-    print(f"fepilot perceive: {n} frames")
+    print(f"fepilot perceive: {n} frames, lane pose known in {n_known} ({n_known / n:.0%})"
+          + (f"; estimates in {args.out}" if args.out else ""))
     return 0
