@@ -60,9 +60,15 @@ def test_disconnect_and_silence_trigger_the_safe_mode(served: Served) -> None:
     s = connect(server.port)
     s.sendall(b"L")
     assert until(lambda: inbox.current() is P.LEFT)
-    t0 = time.monotonic()
-    assert until(lambda: inbox.current() is P.STOP)  # silent > timeout (0.3 s)
-    assert time.monotonic() - t0 >= 0.2  # not before the timeout (loose: scheduling)
+    # not before the timeout (0.3 s), at the inbox's own clock: the byte's arrival time from
+    # its age, then the state just before and just after the timeout (no wall-clock bound)
+    now = time.monotonic()
+    age = inbox.status(now).age_s
+    assert age is not None
+    t_byte = now - age
+    assert inbox.current(t_byte + 0.29) is P.LEFT
+    assert inbox.current(t_byte + 0.31) is P.STOP
+    assert until(lambda: inbox.current() is P.STOP)  # and over the wire: silent > timeout
     assert inbox.status().reason == "silent"
     s.close()
 
