@@ -52,7 +52,8 @@ def test_outputs_and_metrics(tmp_path: Path, ctrl: Controller) -> None:
     r = run_experiment(ctrl, load_scenario("lap"), kind="lap", duration=12.0, seed=2)
     m = write_run(r, tmp_path, figures=False)
     log = read_log(tmp_path / "log.csv")
-    assert tuple(log) == COLUMNS and len(log["time"]) == 60
+    assert tuple(log)[: len(COLUMNS)] == COLUMNS and len(log["time"]) == 60
+    assert {"known", "pred_d", "pred_phi", "theta_d_S", "theta_phi_w"} <= set(log)
     # the paper's statistics, recomputed from the CSV
     assert m["d_mean"] == pytest.approx(float(np.mean(log["d"])), abs=1e-12)
     assert m["phi_std"] == pytest.approx(float(np.std(log["phi"])), abs=1e-12)

@@ -9,9 +9,10 @@ import pytest
 
 from fepilot import Controller
 from fepilot.cli import main
+from fepilot.drive.config import SafeReaction
 from fepilot.experiments.metrics import compute_metrics
 from fepilot.experiments.runner import run_experiment
-from fepilot.experiments.sensors import SafeReaction, TruthSensor, make_sensor, perception_names
+from fepilot.experiments.sensors import TruthSensor, make_sensor, perception_names
 from fepilot.experiments.vision import VisionSensor, vision_env
 from fepilot.human.scripted import load_scenario
 from fepilot.sim.track import Track

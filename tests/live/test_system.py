@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from fepilot.drive.loop import log_columns
 from fepilot.live import LIVE_COLUMNS, LiveConfig
 from fepilot.recording.csvlog import COLUMNS, read_log
 from tests.support import wait_until
@@ -26,7 +27,8 @@ def test_finite_run_logs_every_step_and_ends_with_zero(make_system):
     assert log["chosen_v"][-1] == 0.0 and log["chosen_omega"][-1] == 0.0
     with open(system.log_path, encoding="utf-8") as fh:
         header = fh.readline().strip().split(",")
-    assert tuple(header) == COLUMNS + LIVE_COLUMNS
+    assert tuple(header) == COLUMNS + LIVE_COLUMNS + log_columns(system.controller)
+    assert {"pred_d", "pred_phi", "theta_d_S"} <= set(header)
     metrics = json.loads((system.out / "metrics.json").read_text())
     assert metrics["steps"] == n + 1
     stop_reason = metrics["live"]["stop_reason"]

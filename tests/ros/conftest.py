@@ -20,7 +20,6 @@ from typing import Any
 
 import pytest
 
-from fepilot import Controller
 from fepilot.ros.rosenv import import_ros_module, ros_available
 
 REPO = Path(__file__).resolve().parents[2]
@@ -162,15 +161,3 @@ def start_node(ros_env: dict[str, str]) -> Iterator[Any]:
     yield _start
     for node in nodes:
         node.close()
-
-
-@pytest.fixture(scope="module")
-def ctrl() -> Controller:
-    """The controller under test (the paper's full-lap preset)."""
-    return Controller.from_preset("full_lap")
-
-
-@pytest.fixture(scope="module")
-def oracle() -> Controller:
-    """A second, independent controller instance to compute expected commands."""
-    return Controller.from_preset("full_lap")

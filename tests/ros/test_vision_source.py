@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from fepilot import Controller
+from fepilot.drive.loop import DriveLoop
 from fepilot.perception.estimator import LaneEstimate, LanePoseEstimator
-from fepilot.ros.loop import DriveLoop, NodeConfig
+from fepilot.ros.config import NodeConfig
 from fepilot.ros.vision import CameraPoseSource, FrameResult, decode_jpeg
 from fepilot.rover.camera import CameraCalibration
 from fepilot.rover.preferences import Preference
@@ -73,7 +74,8 @@ class RecordingEstimator(LanePoseEstimator):
 
 def _source(ctrl: Controller, estimator: LanePoseEstimator | None = None,
             **kw: Any) -> tuple[CameraPoseSource, DriveLoop]:
-    loop = DriveLoop(ctrl, NodeConfig(robot="testbot", perception="vision"), clock=lambda: 0.0)
+    config = NodeConfig(robot="testbot", perception="vision").drive_config()
+    loop = DriveLoop(ctrl, config, clock=lambda: 0.0)
     est = estimator if estimator is not None else LanePoseEstimator(CameraCalibration.default())
     return CameraPoseSource(est, loop, wall_clock=lambda: 100.0, **kw), loop
 

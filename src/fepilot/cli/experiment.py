@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from fepilot.cli.learning import add_learning_arguments, learning_overrides
+
 
 def register(subparsers: Any) -> None:
     """Add the ``experiment`` sub-command."""
@@ -14,9 +16,12 @@ def register(subparsers: Any) -> None:
         description="Run the paper's straight-lane or full-lap experiment on the simulated "
         "Duckietown testbed; writes log.csv, metrics.json, config.toml and PNG figures.",
     )
-    p.add_argument("kind", choices=("straight", "lap", "samplers"),
-                   help="which experiment: the straight lane, the full lap, or the lap driven "
-                   "by each sampler (argmax, grid random, Langevin mode / sample) side by side")
+    p.add_argument("kind", choices=("straight", "lap", "samplers", "adapt"),
+                   help="which experiment: the straight lane, the full lap, the lap driven "
+                   "by each sampler (argmax, grid random, Langevin mode / sample) side by side, "
+                   "or adapt: the lap on a robot unlike the unicycle (speed gain 0.7, turn gain "
+                   "0.45, delay, lags, trim) with the fixed, the learned and the learned + "
+                   "exploring environment model")
     p.add_argument("--out", default=None, help="output directory (default: runs/<kind>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
     p.add_argument("--preset", default=None,
@@ -28,8 +33,9 @@ def register(subparsers: Any) -> None:
                    "(default: the paper's scenario for the experiment)")
     p.add_argument("--duration", type=float, default=None,
                    help="simulated seconds (default: the scenario's, 60 s)")
-    p.add_argument("--runs", type=int, default=1,
-                   help="repeat with seeds seed..seed+N-1 and aggregate mean +- std")
+    p.add_argument("--runs", type=int, default=None,
+                   help="repeat with seeds seed..seed+N-1 and aggregate mean +- std "
+                   "(default 1; adapt: 3)")
     p.add_argument("--perception", choices=("truth", "vision"), default="truth",
                    help="lane sensor: truth (ground truth + sensing noise) or vision (the "
                    "simulated camera + the lane-pose estimator)")
@@ -41,9 +47,21 @@ def register(subparsers: Any) -> None:
                    "(default 0.01 0.05)")
     p.add_argument("--wheel-noise", type=float, default=None,
                    help="wheel speed noise std [m/s] (default 0.01)")
-    p.add_argument("--trim", type=float, default=0.0, help="wheel gain mismatch (default 0)")
-    p.add_argument("--delay", type=float, default=0.0,
-                   help="actuation delay [s], a multiple of 0.01 (default 0)")
+    p.add_argument("--trim", type=float, default=None,
+                   help="wheel gain mismatch (default 0; adapt: 0.05)")
+    p.add_argument("--delay", type=float, default=None,
+                   help="actuation delay [s], a multiple of 0.01 (default 0; adapt: 0.15)")
+    p.add_argument("--speed-gain", type=float, default=None, metavar="G",
+                   help="simulated robot: body speed per commanded m/s (default 1; adapt: 0.7, "
+                   "a Duckiebot on its default calibration)")
+    p.add_argument("--turn-gain", type=float, default=None, metavar="G",
+                   help="simulated robot: turn rate per commanded rad/s (default 1; adapt: 0.45)")
+    p.add_argument("--lag-v", type=float, default=None, metavar="S",
+                   help="simulated robot: first-order lag of the body speed [s] (default 0; "
+                   "adapt: 0.2)")
+    p.add_argument("--lag-omega", type=float, default=None, metavar="S",
+                   help="simulated robot: first-order lag of the turn rate [s] (default 0; "
+                   "adapt: 0.25)")
     p.add_argument("--ideal", action="store_true", help="no noise at all (overrides the above)")
     p.add_argument("--clockwise", action="store_true",
                    help="drive the loop clockwise (right lane on the inside)")
@@ -58,6 +76,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--compare-paper", action="store_true",
                    help="print our (d, phi) statistics next to the paper's")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_learning_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -66,30 +85,65 @@ def run(args: argparse.Namespace) -> int:
     from fepilot.cli.policy import parse_overrides
     from fepilot.experiments.campaign import CampaignSpec, run_campaign
 
+    vehicle = {key: value for key, value in (
+        ("speed_gain", args.speed_gain), ("turn_gain", args.turn_gain), ("lag_v", args.lag_v),
+        ("lag_omega", args.lag_omega), ("trim", args.trim), ("delay", args.delay))
+        if value is not None}
+    if args.kind == "adapt":
+        return _adapt(args, vehicle)
+    runs = 1 if args.runs is None else args.runs
     if args.kind == "samplers":
         from fepilot.experiments.sampler_compare import write_comparison
 
-        seeds = range(args.seed, args.seed + args.runs)
+        seeds = range(args.seed, args.seed + runs)
         print(write_comparison(args.out or "runs/samplers", seeds, args.duration,
                                progress=not args.quiet))
         return 0
 
-    overrides = parse_overrides(args.overrides)
+    overrides = {**parse_overrides(args.overrides), **learning_overrides(args)}
     if args.sampler is not None:
         overrides["sampler"] = args.sampler
     spec = CampaignSpec(
         kind=args.kind, out=args.out, seed=args.seed, preset=args.preset,
         overrides=overrides, schedule=args.schedule,
-        duration=args.duration, runs=args.runs, perception=args.perception,
+        duration=args.duration, runs=runs, perception=args.perception,
         on_unknown=args.on_unknown,
         sensing_noise=None if args.sensing_noise is None else tuple(args.sensing_noise),
-        wheel_noise=args.wheel_noise, trim=args.trim, delay=args.delay, ideal=args.ideal,
+        wheel_noise=args.wheel_noise, ideal=args.ideal,
         clockwise=args.clockwise, figures=args.figures, progress=not args.quiet,
-        mcap=args.mcap,
+        mcap=args.mcap, learn=args.learn,
+        env_model=None if args.env_model is None else str(args.env_model), vehicle=vehicle,
     )
     report = run_campaign(spec)
     print(report.text)
     if args.compare_paper:
         print()
         print(report.compare_paper())
+    return 0
+
+
+def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:
+    """``fepilot experiment adapt``."""
+    import dataclasses
+
+    from fepilot.experiments.adapt import MISMATCH, AdaptSpec, run_adaptation
+
+    if args.learn != "off" or args.env_model is not None:
+        raise ValueError("adapt runs its own variants (fixed, learned, learned + explore): "
+                         "--learn and --env-model do not apply")
+    runs = 3 if args.runs is None else args.runs
+    if runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {runs}")
+    if args.wheel_noise is not None:
+        vehicle["wheel_noise_std"] = args.wheel_noise
+    spec = AdaptSpec(
+        seeds=tuple(range(args.seed, args.seed + runs)),
+        duration=60.0 if args.duration is None else args.duration,
+        explore=1.0 if args.explore is None else args.explore,
+        vehicle=dataclasses.replace(MISMATCH, **vehicle),
+        preset=args.preset or "full_lap",
+    )
+    report = run_adaptation(spec, args.out or "runs/adapt", figures=args.figures != "none",
+                            progress=not args.quiet)
+    print(report.text)
     return 0

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fepilot.cli.learning import add_learning_arguments, learning_overrides
 from fepilot.ros.calibration import CALIBRATION_ENV, DEFAULT_CALIBRATION_DIR
 from fepilot.rover.params import preset_names
 
@@ -65,15 +66,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
     p.add_argument("--debug-image", action="store_true",
                    help="--perception vision: publish the detected segments and the estimate "
                    "over the frame on ~debug/image/compressed (JPEG)")
+    add_learning_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from fepilot.cli.policy import parse_overrides
-    from fepilot.ros.loop import NodeConfig
+    from fepilot.drive.loop import environment_model
+    from fepilot.ros.config import NodeConfig
     from fepilot.ros.node import NodeOptions, run_node
     from fepilot.ros.rosenv import RosUnavailableError
     from fepilot.rover.controller import Controller
+    from fepilot.rover.params import load_preset
 
     config = NodeConfig(robot=args.robot, pose_timeout_s=args.pose_timeout,
                         gesture_timeout_s=args.gesture_timeout, safe_mode=args.safe_mode,
@@ -82,12 +86,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if args.perception != "vision" and (args.calibration is not None or args.debug_image):
         raise ValueError("--calibration and --debug-image apply only to --perception vision")
-    controller = Controller.from_preset(args.preset, seed=args.seed,
-                                        **parse_overrides(args.set))
+    if args.learn == "online" and args.out is None:
+        raise ValueError("--learn online needs --out DIR (where env_model.npz is saved)")
+    params = load_preset(args.preset, **parse_overrides(args.set), **learning_overrides(args))
+    controller = Controller(params, seed=args.seed, environment_model=environment_model(
+        params.dt, args.learn, args.env_model))
     options = NodeOptions(link_host=args.link_host, link_port=args.link_port,
                           link_token=args.link_token, mcap_path=args.mcap, out_dir=args.out,
                           seed=args.seed, duration_s=args.duration,
-                          calibration_dir=args.calibration, debug_image=args.debug_image)
+                          calibration_dir=args.calibration, debug_image=args.debug_image,
+                          learn=args.learn)
     try:
         return run_node(config, controller, options)
     except RosUnavailableError as exc:

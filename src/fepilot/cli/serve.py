@@ -13,6 +13,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from fepilot.cli.learning import add_learning_arguments, learning_overrides
+
 
 def register(subparsers: Any) -> None:
     """Add the ``serve`` sub-command."""
@@ -66,6 +68,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--open", action="store_true", help="open the console in a web browser")
     p.add_argument("--no-browser", action="store_true",
                    help="do not open a browser (the default; accepted for scripts)")
+    add_learning_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -98,16 +101,22 @@ def run(args: argparse.Namespace) -> int:
         camera_fps=args.fps, link_host=args.link_host, link_port=args.link_port,
         link_token=args.link_token, timeout_s=args.timeout, safe_mode=args.safe_mode,
         ideal=args.ideal, mcap=args.mcap, perception=args.perception,
-        on_unknown=args.on_unknown,
+        on_unknown=args.on_unknown, learn=args.learn, env_model=args.env_model,
     )
     token = args.token
     if not args.no_console and token is None and not is_loopback(args.http_host):
         token = secrets.token_urlsafe(12)
     sys.setswitchinterval(0.001)  # let the control thread take the GIL back promptly
     from fepilot import Controller
+    from fepilot.drive.loop import environment_model
+    from fepilot.rover.params import load_preset
 
-    overrides = {} if args.sampler is None else {"sampler": args.sampler}
-    controller = Controller.from_preset(args.preset, seed=args.seed, **overrides)
+    overrides = learning_overrides(args)
+    if args.sampler is not None:
+        overrides["sampler"] = args.sampler
+    params = load_preset(args.preset, **overrides)
+    controller = Controller(params, seed=args.seed, environment_model=environment_model(
+        params.dt, args.learn, args.env_model))
     system = LiveSystem(config, controller=controller)
     console = None
     stop_signal: list[str] = []
@@ -145,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
             if token:
                 print(f"  console token   {token} (needed to drive; watching is open)",
                       flush=True)
-        print(f"  logs            {out}/log.csv, metrics.json, config.toml", flush=True)
+        print(f"  logs            {out}/log.csv, metrics.json, config.toml"
+              + (", env_model.npz" if controller.learnable else ""), flush=True)
         if args.mcap is not None:
             print(f"  MCAP recording  {args.mcap}", flush=True)
         if config.duration != math.inf:

@@ -134,3 +134,95 @@ def gauss_hermite_expectation(
     points = mu[..., None, :] + sigma[..., None, :] * nodes  # (..., K^D, D)
     values = np.asarray(f(points), dtype=np.float64)  # (..., K^D)
     return np.asarray(values @ weights, dtype=np.float64)
+
+
+def kl_gaussian_2d(
+    mu_p: ArrayLike, cov_p: ArrayLike, mu_q: ArrayLike, cov_q: ArrayLike
+) -> FloatArray:
+    """KL(N(mu_p, cov_p) || N(mu_q, cov_q)) for D = 2 with explicit 2 x 2 algebra, batched.
+
+    The same value as :func:`kl_gaussian` (up to rounding), without ``np.linalg``: the inverse
+    and the determinants of 2 x 2 matrices are written out, so it is cheap on (N, M) batches.
+
+    Parameters
+    ----------
+    mu_p, mu_q : array (..., 2)
+    cov_p, cov_q : array (..., 2, 2)
+        Symmetric positive-definite covariances; all four broadcast against each other.
+
+    Returns
+    -------
+    array (...)
+
+    Raises
+    ------
+    ValueError
+        On a shape other than (..., 2) / (..., 2, 2), or a covariance whose determinant or
+        diagonal is not positive.
+    """
+    mu_p = np.asarray(mu_p, dtype=np.float64)
+    mu_q = np.asarray(mu_q, dtype=np.float64)
+    cov_p = np.asarray(cov_p, dtype=np.float64)
+    cov_q = np.asarray(cov_q, dtype=np.float64)
+    if mu_p.shape[-1:] != (2,) or mu_q.shape[-1:] != (2,) or cov_p.shape[-2:] != (2, 2) or (
+        cov_q.shape[-2:] != (2, 2)
+    ):
+        raise ValueError(
+            f"kl_gaussian_2d needs (..., 2) means and (..., 2, 2) covariances, got mu_p "
+            f"{mu_p.shape}, cov_p {cov_p.shape}, mu_q {mu_q.shape}, cov_q {cov_q.shape}"
+        )
+    p00, p01, p10, p11 = cov_p[..., 0, 0], cov_p[..., 0, 1], cov_p[..., 1, 0], cov_p[..., 1, 1]
+    a, b, c, d = cov_q[..., 0, 0], cov_q[..., 0, 1], cov_q[..., 1, 0], cov_q[..., 1, 1]
+    det_p = p00 * p11 - p01 * p10
+    det_q = a * d - b * c
+    if not (np.all(det_p > 0) and np.all(det_q > 0) and np.all(p00 > 0) and np.all(a > 0)):
+        raise ValueError("kl_gaussian_2d: a covariance is not positive definite")
+    x0, x1 = mu_q[..., 0] - mu_p[..., 0], mu_q[..., 1] - mu_p[..., 1]
+    # S_q^-1 = [[d, -b], [-c, a]] / det_q
+    trace = (d * p00 - b * p10 - c * p01 + a * p11) / det_q  # tr(S_q^-1 S_p)
+    mahalanobis = (d * x0 * x0 - (b + c) * x0 * x1 + a * x1 * x1) / det_q
+    # KL of Gaussians: 0.5 [tr + mahalanobis - D + log det S_q - log det S_p], D = 2
+    return np.asarray(
+        0.5 * (trace + mahalanobis - 2.0 + np.log(det_q) - np.log(det_p)), dtype=np.float64
+    )
+
+
+def gauss_hermite_expectation_cov(
+    f: Callable[[FloatArray], FloatArray],
+    mu: ArrayLike,
+    cov: ArrayLike,
+    order: int = 7,
+) -> FloatArray:
+    """E_{X ~ N(mu, cov)}[f(X)] with a full covariance, by a tensor Gauss-Hermite rule.
+
+    The standard-normal nodes z are mapped through the Cholesky factor, X = mu + L z with
+    L L^T = cov; exact for polynomials of degree up to 2 * order - 1 in z.
+
+    Parameters
+    ----------
+    f : callable
+        Vectorized over leading axes: maps (..., D) points to (...) values.
+    mu : array (..., D)
+        Means.
+    cov : array (D, D) or (..., D, D)
+        Symmetric positive-definite covariances, broadcast against ``mu``'s batch shape.
+    order : int
+        Nodes per dimension (K); f is evaluated at K^D points per mean.
+
+    Returns
+    -------
+    array (...)
+    """
+    if order < 1:
+        raise ValueError(f"order must be >= 1, got {order}")
+    mu = np.asarray(mu, dtype=np.float64)
+    cov = np.asarray(cov, dtype=np.float64)
+    D = mu.shape[-1]
+    if cov.shape[-2:] != (D, D):
+        raise ValueError(f"cov must be (..., {D}, {D}) for mu {mu.shape}, got {cov.shape}")
+    L = np.linalg.cholesky(cov)  # (..., D, D)
+    nodes, weights = _hermite_rule(order, D)  # (K^D, D), (K^D,)
+    offsets = np.einsum("...ij,kj->...ki", L, nodes)  # L z for every node, (..., K^D, D)
+    points = mu[..., None, :] + offsets  # (..., K^D, D)
+    values = np.asarray(f(points), dtype=np.float64)  # (..., K^D)
+    return np.asarray(values @ weights, dtype=np.float64)

@@ -8,13 +8,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fepilot.drive.config import LEARN_MODES, SafeReaction
+from fepilot.drive.loop import environment_model
 from fepilot.experiments.metrics import aggregate, compare_paper
 from fepilot.experiments.output import write_run
 from fepilot.experiments.runner import DEFAULT_PRESET, KINDS, REALISTIC_SENSING, Testbed
 from fepilot.experiments.runner import run_experiment as _run
-from fepilot.experiments.sensors import SafeReaction, make_sensor
+from fepilot.experiments.sensors import make_sensor
 from fepilot.human.scripted import Schedule, load_scenario
 from fepilot.rover.controller import Controller
+from fepilot.rover.params import load_preset
 from fepilot.sim.vehicle import SensingNoise, VehicleConfig
 
 
@@ -34,13 +37,14 @@ class CampaignSpec:
     on_unknown: str = "stop"
     sensing_noise: tuple[float, float] | None = None
     wheel_noise: float | None = None
-    trim: float = 0.0
-    delay: float = 0.0
     ideal: bool = False
     clockwise: bool = False
     figures: str | None = None
     progress: bool = True
     mcap: bool = False
+    learn: str = "off"
+    env_model: str | None = None
+    vehicle: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -49,19 +53,21 @@ class CampaignSpec:
             raise ValueError(f"--runs must be >= 1, got {self.runs}")
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"--duration must be positive, got {self.duration}")
+        if self.learn not in LEARN_MODES:
+            raise ValueError(f"--learn must be one of {LEARN_MODES}, got {self.learn!r}")
         if self.figures not in (None, "all", "first", "none"):
             raise ValueError(f"figures must be all, first or none, got {self.figures!r}")
 
     def testbed(self) -> Testbed:
         """The simulated world these options describe."""
+        actuation = dict(self.vehicle)  # trim, delay, gains, lags of the simulated robot
         if self.ideal:
-            vehicle, sensing = VehicleConfig(trim=self.trim, delay=self.delay), SensingNoise()
+            vehicle, sensing = VehicleConfig.from_dict(actuation), SensingNoise()
         else:
             sn = self.sensing_noise or (REALISTIC_SENSING.d_std, REALISTIC_SENSING.phi_std)
             sensing = SensingNoise(d_std=sn[0], phi_std=sn[1])
-            vehicle = VehicleConfig(
-                wheel_noise_std=0.01 if self.wheel_noise is None else self.wheel_noise,
-                trim=self.trim, delay=self.delay)
+            noise = 0.01 if self.wheel_noise is None else self.wheel_noise
+            vehicle = VehicleConfig.from_dict({"wheel_noise_std": noise, **actuation})
         return Testbed(vehicle=vehicle, sensing=sensing, clockwise=self.clockwise)
 
     def load_schedule(self) -> Schedule:
@@ -95,7 +101,7 @@ def run_campaign(spec: CampaignSpec) -> CampaignReport:
     from tqdm import tqdm
 
     preset = spec.preset or DEFAULT_PRESET[spec.kind]
-    controller = Controller.from_preset(preset, **spec.overrides)
+    params = load_preset(preset, **spec.overrides)
     schedule = spec.load_schedule()
     duration = spec.duration or schedule.duration or 60.0
     testbed = spec.testbed()
@@ -107,12 +113,17 @@ def run_campaign(spec: CampaignSpec) -> CampaignReport:
                disable=not spec.progress or spec.runs == 1)
     for i, seed in enumerate(bar):
         sensor = make_sensor(spec.perception, noise=testbed.sensing)
+        # every run starts from the same environment model (the prior or the loaded posterior)
+        controller = Controller(params, environment_model=environment_model(
+            params.dt, spec.learn, spec.env_model))
         result = _run(controller, schedule, kind=spec.kind, duration=duration,  # type: ignore[arg-type]
                       seed=seed, testbed=testbed, sensor=sensor,
-                      safe=SafeReaction(spec.on_unknown))
+                      safe=SafeReaction(spec.on_unknown), learn=spec.learn)
         run_dir = out if spec.runs == 1 else out / f"run_{i:03d}"
         draw = figures == "all" or (figures == "first" and i == 0)
         metrics.append(write_run(result, run_dir, figures=draw, mcap=spec.mcap))
+        if hasattr(controller.environment_model, "save"):  # the posterior, for the next run
+            controller.environment_model.save(run_dir / "env_model.npz")
     summary = aggregate(metrics)
     summary.update(experiment=spec.kind, preset=preset, schedule=schedule.name,
                    duration_s=metrics[0]["duration_s"], perception=spec.perception,

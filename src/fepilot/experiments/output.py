@@ -15,11 +15,15 @@ from fepilot.recording.csvlog import COLUMNS, RunLog
 
 
 def write_log(result: RunResult, path: str | Path) -> Path:
-    """The per-step RunLog of a run."""
+    """The per-step RunLog of a run: the authors' columns, ours, the environment model's
+    one-step prediction (``pred_d``, ``pred_phi``) and parameters (``theta_*``)."""
     a = result.arrays
-    with RunLog(path) as log:
+    extra = tuple(c for c in ("known", "pred_d", "pred_phi") if c in a) + tuple(
+        sorted((c for c in a if c.startswith("theta_")), key=list(a).index))
+    cols = COLUMNS + extra
+    with RunLog(path, extra_columns=extra) as log:
         for k in range(len(result)):
-            log.write({c: a[c][k] for c in COLUMNS})
+            log.write({c: a[c][k] for c in cols})
     return Path(path)
 
 
@@ -28,8 +32,10 @@ def write_mcap(result: RunResult, path: str | Path, images: bool = True) -> Path
     and the ground truth, the preference, pi*(u|x) over the grid, the command and (``images``)
     the onboard camera frame at that pose.
 
-    The policy is recomputed from the logged (d, phi) and preference: the controller is
-    stateless, so it is the policy the run used.
+    The policy is recomputed from the logged (d, phi) and preference: with a fixed
+    environment model the controller is stateless, so it is the policy the run used (a learning
+    run shows the policy of its final model; its ``/env_model`` channel has the prediction and
+    the parameters of every step).
     """
     from fepilot.recording.mcap import McapLog
 
@@ -60,6 +66,9 @@ def write_mcap(result: RunResult, path: str | Path, images: bool = True) -> Path
                 v=float(a["chosen_v"][k]), omega=float(a["chosen_omega"][k]),
                 barrier=bool(a["barrier"][k]), truth=(float(a["d_true"][k]),
                                                      float(a["phi_true"][k])), jpeg=jpeg)
+            if "pred_d" in a:
+                log.env_model(t, (float(a["pred_d"][k]), float(a["pred_phi"][k])),
+                              {c: float(a[c][k]) for c in a if c.startswith("theta_")})
     return Path(path)
 
 

@@ -9,15 +9,20 @@ truth is recomputed from the logged poses after the run (one vectorized ``lane_p
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.experiments.sensors import LaneSensor, SafeReaction, TruthSensor
+from fepilot.drive.config import DriveConfig, SafeReaction
+from fepilot.drive.loop import DriveLoop, ScheduledPreferences
+from fepilot.drive.simulated import SimulatedRobot
+from fepilot.experiments.sensors import LaneSensor, TruthSensor
 from fepilot.human.scripted import Schedule
-from fepilot.rover.controller import Controller
+from fepilot.rover.controller import Controller, RoverPolicy
+from fepilot.rover.env_model import LearnedLaneModel
 from fepilot.rover.preferences import Preference
 from fepilot.sim.track import Track, TrackGeometry
 from fepilot.sim.vehicle import SensingNoise, Vehicle, VehicleConfig
@@ -111,6 +116,7 @@ class RunResult:
     perception: str = "truth"
     invalid_measurements: int = 0
     safe_reaction: SafeReaction = field(default_factory=SafeReaction)
+    policies: dict[int, RoverPolicy] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.arrays["time"].shape[0])
@@ -127,8 +133,12 @@ def run_experiment(
     sensor: LaneSensor | None = None,
     track: Track | None = None,
     safe: SafeReaction | None = None,
+    learn: str = "off",
+    progress: Callable[[int], None] | None = None,
+    policy_steps: Collection[int] = (),
 ) -> RunResult:
-    """Run the closed loop for ``duration`` seconds.
+    """Run the closed loop for ``duration`` seconds on the one drive loop
+    (:class:`~fepilot.drive.loop.DriveLoop`).
 
     Parameters
     ----------
@@ -149,6 +159,13 @@ def run_experiment(
     safe : SafeReaction, optional
         What the command becomes in a step without an estimate (the sensor's pose is
         unknown): stopped (default) or slowed down. Logged as ``known`` (False) per step.
+    learn : "off" or "online"
+        Update the controller's learnable environment model from each transition.
+    progress : callable, optional
+        Called with the number of steps done after each step (a progress bar).
+    policy_steps : collection of int
+        Steps whose whole policy pi*(u|x) is kept in ``RunResult.policies`` (with a learning
+        model the policy depends on the model of that moment).
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -166,37 +183,43 @@ def run_experiment(
     rng = np.random.default_rng(seed)
     sense_rng, act_rng, policy_rng = rng.spawn(3)
     vehicle = Vehicle(tb.vehicle, trk.pose_at(0.0, tb.start_d, tb.start_phi), act_rng)
+    robot = SimulatedRobot(trk, vehicle, sen, sense_rng)
+    loop = DriveLoop(controller, DriveConfig(on_unknown=react, learn=learn, policy=False),
+                     ScheduledPreferences(schedule), policy_rng, clock=lambda: 0.0)
+    learning = loop.learner is not None
     K = math.floor(duration / p.dt + 1e-9)
-    rows: list[tuple[float, ...]] = []  # time d phi g_v g_omega v omega barrier conf known
+    rows: list[tuple[float, ...]] = []  # time d phi g_v g_omega v omega barrier conf known pred
     poses: list[tuple[float, float, float]] = []
     prefs: list[str] = []
+    thetas: list[dict[str, float]] = []
+    policies: dict[int, RoverPolicy] = {}
+    keep = set(policy_steps)
     path = [vehicle.path[:1]]
-    x_est = np.zeros(2)  # held estimate when the sensor has none
-    invalid = 0
-    command = (0.0, 0.0)
     u_ref_of = {pr: controller.u_ref(pr) for pr in Preference}
+    nan2 = (math.nan, math.nan)
     for k in range(K):
         t = k * p.dt
         pose = vehicle.pose
-        d, phi, conf = sen.measure(trk, pose, sense_rng, t=t, command=command)
-        known = math.isfinite(d) and math.isfinite(phi)
-        if known:
-            x_est = np.array([d, phi])
-        else:
-            invalid += 1  # no estimate: hold the last valid one
-        pref = schedule.at(t)
-        v, omega = controller.act(x_est, pref, policy_rng)
-        v, omega = react.apply(v, omega, known)  # unknown pose: stop or slow down
-        barrier = controller.barrier(x_est, pref, (v, omega))
-        g = u_ref_of[pref]
-        rows.append((t, float(x_est[0]), float(x_est[1]), float(g[0]), float(g[1]), v, omega,
-                     float(barrier), math.nan if conf is None else float(conf), float(known)))
+        known = robot.sense(loop, t)
+        s = loop.step(t)
+        held = s.held or (0.0, 0.0)
+        g = u_ref_of[s.preference]
+        conf = robot.confidence
+        rows.append((t, held[0], held[1], float(g[0]), float(g[1]), s.v, s.omega,
+                     float(s.barrier), math.nan if conf is None else float(conf), float(known),
+                     *(s.pred or nan2)))
         poses.append(pose)
-        prefs.append(pref.value)
-        command = (v, omega)
-        vehicle.step(v, omega)
+        prefs.append(s.preference.value)
+        if isinstance(model := controller.environment_model, LearnedLaneModel) and learning:
+            thetas.append({**loop.theta(), **{f"gain_{n}": g for n, g in model.gains().items()},
+                           **{f"gain_std_{n}": g for n, g in model.gain_std().items()}})
+        if k in keep and s.pose is not None:
+            policies[k] = controller.policy(np.array(s.pose), s.preference, s.context)
+        robot.actuate(s)
         path.append(vehicle.path[1:])
-    num = np.array(rows, dtype=np.float64).reshape(K, 10)
+        if progress is not None:
+            progress(k + 1)
+    num = np.array(rows, dtype=np.float64).reshape(K, 12)
     pose_arr = np.array(poses, dtype=np.float64).reshape(K, 3)
     fine = np.concatenate(path)
     truth = trk.lane_pose(pose_arr[:, 0], pose_arr[:, 1], pose_arr[:, 2])
@@ -216,7 +239,12 @@ def run_experiment(
         "d_true": np.asarray(truth.d, dtype=np.float64),
         "phi_true": np.asarray(truth.phi, dtype=np.float64),
         "s": s, "confidence": num[:, 8], "known": num[:, 9].astype(bool),
+        "pred_d": num[:, 10], "pred_phi": num[:, 11],
     }
+    theta0 = loop.theta()
+    for name in thetas[0] if learning and thetas else theta0:  # per step when learning
+        arrays[name] = (np.array([th[name] for th in thetas]) if learning
+                        else np.full(K, theta0[name]))
     return RunResult(arrays, fine, np.asarray(fine_truth.d, dtype=np.float64), trk, schedule,
                      controller, tb, kind, seed, K * p.dt, getattr(sen, "name", "custom"),
-                     invalid, react)
+                     int(K - np.count_nonzero(num[:, 9])), react, policies)

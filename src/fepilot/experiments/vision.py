@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.experiments.sensors import SafeReaction
+from fepilot.drive.config import SafeReaction
 from fepilot.perception.estimator import LaneEstimate, LanePoseEstimator
 from fepilot.sim.camera import Camera, Effects
 from fepilot.sim.env import LaneFollowingEnv
@@ -45,6 +45,7 @@ class VisionSensor:
         self.estimator = estimator or LanePoseEstimator(self.camera.calibration)
         self.frame: NDArray[np.uint8] | None = None
         self.last: LaneEstimate | None = None
+        self.kappa = math.nan  # curvature of the estimated road shape, 1/m
         self._t: float | None = None
 
     def reset(self) -> None:
@@ -71,6 +72,7 @@ class VisionSensor:
                                        float(omega))
         self._t = float(t)
         self.last = e
+        self.kappa = float(e.curvature) if e.known else math.nan  # the road shape's curvature
         if not e.known:
             return math.nan, math.nan, e.confidence
         return e.d, e.phi, e.confidence

@@ -68,6 +68,11 @@ class LiveConfig:
         The command while the vision estimate is unknown.
     mcap : Path or None
         Also record the run as an MCAP file (lane pose, preference, policy, command, camera).
+    learn : {"off", "online"}
+        Learn the environment model from the run's transitions (docs/learning.md).
+    env_model : Path or None
+        Start from this saved environment-model posterior (``env_model.npz``); with ``learn``
+        off it is used as it is.
     """
 
     preset: str = "full_lap"
@@ -89,9 +94,11 @@ class LiveConfig:
     perception: str = "truth"
     on_unknown: str = "stop"
     mcap: Path | None = None
+    learn: str = "off"
+    env_model: Path | None = None
 
     def __post_init__(self) -> None:
-        for name in ("out", "mcap"):
+        for name in ("out", "mcap", "env_model"):
             value = getattr(self, name)
             if value is not None and not isinstance(value, Path):
                 object.__setattr__(self, name, Path(value))
@@ -112,6 +119,8 @@ class LiveConfig:
         if self.on_unknown not in ("stop", "slow"):
             raise ValueError(f"LiveConfig.on_unknown must be 'stop' or 'slow', got "
                              f"{self.on_unknown!r}")
+        if self.learn not in ("off", "online"):
+            raise ValueError(f"LiveConfig.learn must be 'off' or 'online', got {self.learn!r}")
         if self.safe_mode not in SAFE_MODES:
             raise ValueError(
                 f"LiveConfig.safe_mode must be one of {SAFE_MODES}, got {self.safe_mode!r}")

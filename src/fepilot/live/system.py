@@ -32,10 +32,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.core.sampling import sample_index
+from fepilot.drive.config import DriveConfig, SafeReaction
+from fepilot.drive.loop import DriveLoop, Step, environment_model, log_columns
+from fepilot.drive.simulated import SimulatedRobot
 from fepilot.experiments.metrics import compute_metrics
 from fepilot.experiments.runner import RunResult, Testbed
-from fepilot.experiments.sensors import SafeReaction, make_sensor
+from fepilot.experiments.sensors import LaneSensor, make_sensor
 from fepilot.human.scripted import Schedule
 from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
@@ -46,6 +48,8 @@ from fepilot.live.frames import FrameStream, Pose, RenderFn
 from fepilot.recording.csvlog import RunLog
 from fepilot.recording.mcap import McapLog
 from fepilot.rover.controller import Controller
+from fepilot.rover.env_model import LearnedLaneModel
+from fepilot.rover.params import load_preset
 from fepilot.rover.preferences import Preference
 from fepilot.sim.track import Track
 from fepilot.sim.vehicle import Vehicle
@@ -85,7 +89,11 @@ class LiveSystem:
     def __init__(self, config: LiveConfig, controller: Controller | None = None,
                  testbed: Testbed | None = None, render: RenderFn | None = None) -> None:
         self.config = config
-        self.controller = controller or Controller.from_preset(config.preset, seed=config.seed)
+        if controller is None:
+            params = load_preset(config.preset)
+            controller = Controller(params, seed=config.seed, environment_model=environment_model(
+                params.dt, config.learn, config.env_model))
+        self.controller = controller
         p = self.params = self.controller.params
         tb = testbed or (Testbed.ideal() if config.ideal else Testbed())
         self.testbed = dataclasses.replace(
@@ -96,10 +104,14 @@ class LiveSystem:
         self._sense_rng, act_rng, self._policy_rng = rng.spawn(3)
         self.start_pose = self.track.pose_at(0.0, tb.start_d, tb.start_phi)
         self.vehicle = Vehicle(self.testbed.vehicle, self.start_pose, act_rng)
-        self.sensor = make_sensor(config.perception, noise=self.testbed.sensing)
-        self.reaction = SafeReaction(config.on_unknown)  # while the lane pose is unknown
-        self._x_est = np.zeros(2)  # the last valid lane pose estimate, held when none comes
+        sensor = make_sensor(config.perception, noise=self.testbed.sensing)
+        self.robot = SimulatedRobot(self.track, self.vehicle, sensor, self._sense_rng)
         self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode)
+        # the one drive loop, on the monotonic clock of the inbox (its timeouts are real time)
+        self.loop = DriveLoop(
+            self.controller,
+            DriveConfig(on_unknown=SafeReaction(config.on_unknown), learn=config.learn),
+            self.inbox, self._policy_rng)
         self.link = LinkServer(self.inbox, config.link_host, config.link_port, config.link_token)
         self.frames = FrameStream(render or _camera_renderer(self.track), self.pose_now,
                                   config.camera_fps, config.jpeg_quality)
@@ -130,6 +142,15 @@ class LiveSystem:
         self._started = False
         self._metrics_written_at = 0.0
 
+    @property
+    def sensor(self) -> LaneSensor:
+        """The simulated robot's lane sensor."""
+        return self.robot.sensor
+
+    @sensor.setter
+    def sensor(self, sensor: LaneSensor) -> None:
+        self.robot.sensor = sensor
+
     # --- life cycle -------------------------------------------------------------------------
     @property
     def log_path(self) -> Path | None:
@@ -142,10 +163,12 @@ class LiveSystem:
             self.mcap = McapLog(self.config.mcap, metadata={"run": "live",
                                                             "preset": self.config.preset})
             self.mcap.attach(0.0, "config.toml", self.config_toml())
+            self.loop.mcap = self.mcap
         if self.out is None or self.log is not None:
             return
         self.out.mkdir(parents=True, exist_ok=True)
-        self.log = RunLog(self.out / "log.csv", extra_columns=LIVE_COLUMNS)
+        self.log = RunLog(self.out / "log.csv",
+                          extra_columns=LIVE_COLUMNS + log_columns(self.controller))
         (self.out / "config.toml").write_text(self.config_toml(), encoding="utf-8")
 
     def config_toml(self) -> str:
@@ -270,57 +293,32 @@ class LiveSystem:
         with self._lock:
             if self._reset_requested:
                 self._reset_requested = False
-                self.vehicle.reset(self.start_pose)
-                self.sensor.reset()
+                self.robot.reset(self.start_pose)
                 self.episode += 1
         t_in = time.perf_counter()
         pose = self.vehicle.pose
         t = self.step_index * self.params.dt
-        d, phi, _ = self.sensor.measure(self.track, pose, self._sense_rng, t=t,
-                                        command=self.command)
-        known = math.isfinite(d) and math.isfinite(phi)
-        if known:
-            self._x_est = np.array([d, phi])
-        x = self._x_est  # no estimate: hold the last valid one (and react below)
-        d, phi = float(x[0]), float(x[1])
         status = self.inbox.status()
-        pref = status.preference
-        pol = self.controller.policy(x, pref)  # pi*(u|x) (Eq. optimal_integrated_policy)
-        v, omega = pol.chosen
-        index = pol.index
-        if self.params.sampler == "random" and not pol.bypassed:
-            index = int(sample_index(pol.log_probs, self._policy_rng))  # u ~ pi*(u|x)
-            v, omega = float(pol.actions[index, 0]), float(pol.actions[index, 1])
-        elif self.params.sampler == "langevin" and not pol.bypassed:
-            # Continuous actions from Langevin chains (Remark on Langevin); the grid policy
-            # above is still what the console shows.
-            v, omega = self.controller.act(x, pref, rng=self._policy_rng)
-            index = -1
-        v, omega = self.reaction.apply(v, omega, known)  # unknown pose: stop or slow; never NaN
-        compute_ms = 1e3 * (time.perf_counter() - t_in)
         truth = self.track.lane_pose(*pose)
+        self.robot.sense(self.loop, t, now=time.monotonic())
+        frame = self.frames.latest() if self.mcap is not None else None
+        s = self.loop.step(truth=(truth.d, truth.phi),
+                           jpeg=None if frame is None else frame.jpeg)
+        compute_ms = 1e3 * (time.perf_counter() - t_in)
         row = {
-            "time": round(t, 9), "step": self.step_index, "d": d, "phi": phi,
-            "gesture_v": float(pol.u_ref[0]), "gesture_omega": float(pol.u_ref[1]),
-            "chosen_v": v, "chosen_omega": omega, "barrier": pol.barrier,
-            "preference": pref.value, "segment": truth.segment, "curvature": truth.curvature,
+            **self.loop.row(s), "time": round(t, 9), "step": self.step_index,
+            "segment": truth.segment, "curvature": truth.curvature,
             "x": pose[0], "y": pose[1], "theta": pose[2], "d_true": truth.d,
             "phi_true": truth.phi, "wall_time": now - self._t_start, "episode": self.episode,
-            "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms, "known": int(known),
+            "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms,
         }
         self._log_row(row, truth.s)
-        if self.mcap is not None:
-            frame = self.frames.latest()
-            self.mcap.control_step(
-                t, d=d, phi=phi, preference=pref, actions=pol.actions, probs=pol.probs, v=v,
-                omega=omega, barrier=pol.barrier, truth=(truth.d, truth.phi),
-                jpeg=None if frame is None else frame.jpeg)
-        self.command = (v, omega)
-        self.vehicle.step(v, omega)  # held for dt, integrated at the vehicle's sub-step
+        self.command = (s.v, s.omega)
+        self.robot.actuate(s)  # held for dt, integrated at the vehicle's sub-step
         self._motion = (now, self.vehicle.path.copy())
         self._path.append(self.vehicle.path[1:].copy())
         self.step_index += 1
-        snap = self._snapshot(row, status, pol.probs, index, pol.bypassed, now)
+        snap = self._snapshot(row, status, s, now)
         self.state.publish(snap)
         return snap
 
@@ -332,8 +330,15 @@ class LiveSystem:
             self._metrics_written_at = row["wall_time"]
             self.write_metrics()
 
-    def _snapshot(self, row: dict[str, Any], status: Any, probs: NDArray[np.float64],
-                  index: int, bypassed: bool, now: float) -> dict[str, Any]:
+    def _snapshot(self, row: dict[str, Any], status: Any, s: Step,
+                  now: float) -> dict[str, Any]:
+        pol = s.policy
+        probs: NDArray[np.float64] = np.zeros(0) if pol is None else pol.probs
+        index = -1
+        if pol is not None and not pol.bypassed:  # the grid cell of the command sent, if any
+            hit = np.flatnonzero((pol.actions[:, 0] == s.v) & (pol.actions[:, 1] == s.omega))
+            index = int(hit[0]) if hit.size else -1
+        bypassed = pol is None or pol.bypassed
         return jsonable({
             "type": "state",
             "step": row["step"], "time": row["time"], "wall_time": row["wall_time"],
@@ -388,8 +393,12 @@ class LiveSystem:
         if self.log is not None:
             self.log.close()
         if self.mcap is not None:
-            self.mcap.command(self.step_index * self.params.dt, 0.0, 0.0, barrier=False)
+            self.mcap.command(self.loop.log_time(), 0.0, 0.0, barrier=False)
             self.mcap.close()
+        model = self.controller.environment_model
+        if self.out is not None and self.config.learn == "online" and isinstance(
+                model, LearnedLaneModel):  # the posterior, for the next run
+            model.save(self.out / "env_model.npz")
         self.write_metrics()
 
     def _halt_row(self) -> None:
@@ -400,6 +409,8 @@ class LiveSystem:
         u_ref = self.controller.u_ref(status.preference)
         prev = self._rows[-1] if self._rows else {"d": truth.d, "phi": truth.phi}
         row = {
+            **{k: v for k, v in prev.items() if k != "s"},
+            "pred_d": None, "pred_phi": None, "pose_age_s": None, "reason": "shutdown",
             "time": round(self.step_index * self.params.dt, 9), "step": self.step_index,
             "d": prev["d"], "phi": prev["phi"], "gesture_v": float(u_ref[0]),
             "gesture_omega": float(u_ref[1]), "chosen_v": 0.0, "chosen_omega": 0.0,
@@ -418,7 +429,10 @@ class LiveSystem:
         rows = self._rows
         if not rows:
             return None
-        cols = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        text = ("preference", "segment", "reason")
+        cols = {k: np.array([r.get(k) for r in rows]) if k in text else
+                np.array([math.nan if r.get(k) is None else r[k] for r in rows], dtype=float)
+                for k in rows[0]}
         arrays: dict[str, NDArray[Any]] = {k: v for k, v in cols.items()}
         arrays["barrier"] = cols["barrier"].astype(bool)
         arrays["preference"] = cols["preference"].astype(str)

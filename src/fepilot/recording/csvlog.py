@@ -27,7 +27,7 @@ EXTRA_COLUMNS: tuple[str, ...] = (
     "preference", "segment", "curvature", "x", "y", "theta", "d_true", "phi_true",
 )
 COLUMNS: tuple[str, ...] = AUTHORS_COLUMNS + EXTRA_COLUMNS
-_TEXT_COLUMNS = {"preference", "segment"}
+_TEXT_COLUMNS = {"preference", "segment", "reason"}
 
 
 def _cell(key: str, value: Any) -> str:

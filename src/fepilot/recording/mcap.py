@@ -44,6 +44,7 @@ TOPICS: dict[str, str] = {
     "policy_heatmap": "/policy/heatmap",
     "image": "/camera/image",
     "log": "/log",
+    "env_model": "/env_model",
 }
 
 _NUMBER: dict[str, Any] = {"type": ["number", "null"]}
@@ -96,6 +97,13 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
             "chosen_omega": _NUMBER,
             "barrier": {"type": ["boolean", "null"]},
         },
+    ),
+    "fepilot.EnvModel": _object(
+        "fepilot.EnvModel",
+        "The environment model p(x'|x,u): its predicted next lane pose for the command sent "
+        "and its current parameters theta",
+        {"t": {"type": "number"}, "pred_d": _NUMBER, "pred_phi": _NUMBER,
+         "theta": {"type": "object", "additionalProperties": {"type": "number"}}},
     ),
     "foxglove.CompressedImage": _object(
         "foxglove.CompressedImage",
@@ -247,6 +255,14 @@ class McapLog:
         payload = {"t": float(t), "v": _num(v), "omega": _num(omega),
                    "barrier": None if barrier is None else bool(barrier)}
         self._write(TOPICS["command"], "fepilot.Command", t, payload)
+
+    def env_model(self, t: float, pred: tuple[float, float],
+                  theta: Mapping[str, float]) -> None:
+        """Log the environment model's one-step prediction (d', phi') for the command sent and
+        its parameters ``theta_*``."""
+        payload = {"t": float(t), "pred_d": _num(pred[0]), "pred_phi": _num(pred[1]),
+                   "theta": {k: _num(v) for k, v in theta.items()}}
+        self._write(TOPICS["env_model"], "fepilot.EnvModel", t, payload)
 
     def preference(self, t: float, pref: object) -> None:
         """Log the preference in force (a ``Preference`` or its wire symbol)."""

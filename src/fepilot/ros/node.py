@@ -5,7 +5,9 @@ It subscribes to ``/NAME/lane_filter_node/lane_pose`` (duckietown_msgs/LanePose)
 (duckietown_msgs/Twist2DStamped) once per control period and the LED pattern on
 ``/NAME/led_emitter_node/led_pattern`` (red while the barrier is active, as in the authors' node),
 and optionally runs the TCP link server of :mod:`fepilot.link.server`. All decisions are made by
-:class:`fepilot.ros.loop.DriveLoop`; this module only converts messages.
+:class:`fepilot.drive.loop.DriveLoop`; this module only converts messages. With
+``learn = "online"`` the loop learns the environment model from the robot's transitions and the
+posterior is saved as ``env_model.npz`` in the output folder when the node stops.
 
 With ``perception = "vision"`` the lane pose comes from the camera instead:
 ``/NAME/camera_node/image/compressed`` (sensor_msgs/CompressedImage) feeds
@@ -27,12 +29,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fepilot.drive.loop import DriveLoop, Step, log_columns
 from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
 from fepilot.recording.csvlog import RunLog
 from fepilot.recording.mcap import McapLog
 from fepilot.ros.calibration import calibration_dir, load_calibration
-from fepilot.ros.loop import CSV_EXTRA_COLUMNS, LED_BARRIER, LED_NORMAL, DriveLoop, NodeConfig, Step
+from fepilot.ros.config import LED_BARRIER, LED_NORMAL, LedIndicator, NodeConfig
 from fepilot.ros.messages import duckietown_msgs, sensor_msgs
 from fepilot.ros.rosenv import RosUnavailableError, import_ros_module, import_rospy
 from fepilot.rover.controller import Controller
@@ -86,6 +89,8 @@ class NodeOptions:
     debug_image : bool
         ``perception = "vision"``: publish the overlay of segments and estimate on
         ``~debug/image/compressed``.
+    learn : {"off", "online"}
+        Learn the environment model online (the controller needs a learnable one).
     """
 
     link_host: str = "127.0.0.1"
@@ -97,6 +102,7 @@ class NodeOptions:
     duration_s: float | None = None
     calibration_dir: Path | None = None
     debug_image: bool = False
+    learn: str = "off"
 
 
 def _say(text: str) -> None:
@@ -196,10 +202,11 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             out = Path(options.out_dir)
             out.mkdir(parents=True, exist_ok=True)
             (out / "config.toml").write_text(controller.params.to_toml(), encoding="utf-8")
-            csv = RunLog(out / "log.csv", extra_columns=CSV_EXTRA_COLUMNS)
+            csv = RunLog(out / "log.csv", extra_columns=log_columns(controller))
         inbox = PreferenceInbox(config.gesture_timeout_s, config.safe_mode)
-        loop = DriveLoop(controller, config, inbox, np.random.default_rng(options.seed),
-                         mcap=mcap, csv=csv)
+        loop = DriveLoop(controller, config.drive_config(options.learn), inbox,
+                         np.random.default_rng(options.seed), mcap=mcap, csv=csv)
+        led = LedIndicator()
 
         rospy.init_node(config.node_name, anonymous=False, disable_signals=True)
         pub_cmd = rospy.Publisher(config.car_cmd_topic, msgs.Twist2DStamped, queue_size=1)
@@ -232,7 +239,7 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             pub_cmd.publish(cmd)
             if camera is not None:
                 camera.command_sent(step.v, step.omega)
-            pattern = loop.led_change(step)
+            pattern = led.change(step)
             if pattern is not None:
                 pub_led.publish(_led_message(msgs, std_msgs.ColorRGBA, pattern, cmd.header.stamp))
 
@@ -290,6 +297,11 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             mcap.close()
         if csv is not None:
             csv.close()
+        if (options.learn == "online" and options.out_dir is not None
+                and hasattr(controller.environment_model, "save")):
+            path = Path(options.out_dir) / "env_model.npz"
+            controller.environment_model.save(path)
+            _say(f"environment model saved: {path}")
         if "rospy" in sys.modules:
             sys.modules["rospy"].signal_shutdown("fepilot node stopped")
         for s, h in old_handlers.items():

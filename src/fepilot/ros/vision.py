@@ -1,6 +1,6 @@
 """The camera as the node's pose source: JPEG frames -> lane-pose estimator -> drive loop.
 
-:class:`CameraPoseSource` sits between the camera topic and :class:`~fepilot.ros.loop.DriveLoop`
+:class:`CameraPoseSource` sits between the camera topic and :class:`~fepilot.drive.loop.DriveLoop`
 and has no ROS in it (the node hands it the bytes and stamp of each
 ``sensor_msgs/CompressedImage``):
 
@@ -17,7 +17,7 @@ and has no ROS in it (the node hands it the bytes and stamp of each
 - a known, finite estimate goes to the loop as a lane pose (rounded to float32, the precision
   of the published ``LanePose``, so the command is the controller's action for exactly the pose
   on the wire) with the frame's arrival time; an unknown one makes the loop stop at once
-  (:meth:`~fepilot.ros.loop.DriveLoop.on_pose_unknown`). No frame for the pose timeout: the
+  (:meth:`~fepilot.drive.loop.DriveLoop.on_pose_unknown`). No frame for the pose timeout: the
   loop's stale-pose rule stops the robot.
 """
 
@@ -35,9 +35,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from fepilot.drive.loop import DriveLoop
 from fepilot.perception.estimator import LaneEstimate, LanePoseEstimator
 from fepilot.perception.overlay import draw_overlay
-from fepilot.ros.loop import DriveLoop
 
 __all__ = ["CameraPoseSource", "FrameResult", "VisionStats", "decode_jpeg"]
 
@@ -281,7 +281,8 @@ class CameraPoseSource:
             return None
         d, phi = _f32(estimate.d), _f32(estimate.phi)
         accepted = (estimate.known and math.isfinite(d) and math.isfinite(phi)
-                    and self.loop.on_lane_pose(d, phi, now=received))
+                    and self.loop.on_lane_pose(d, phi, now=received,
+                                               kappa=float(estimate.curvature)))
         if not accepted:
             self.loop.on_pose_unknown(now=received)
         jpeg = None

@@ -8,6 +8,7 @@ then picks an action (argmax, as in the paper, or a random draw).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fepilot.core.loss import combined_loss
+from fepilot.core.loss import LossTerms, combined_loss, combined_loss_cov
 from fepilot.core.policy import integrated_policy
 from fepilot.core.protocols import ActionCost
 from fepilot.core.sampling import argmax_index, sample_index
@@ -28,6 +29,7 @@ from fepilot.rover.continuous import (
     pick_action,
 )
 from fepilot.rover.cost import LaneCost
+from fepilot.rover.env_model import EnvContext, LearnedLaneModel
 from fepilot.rover.grid import DiffDriveLimits, action_grid
 from fepilot.rover.kinematics import UnicycleLaneModel
 from fepilot.rover.model import LinearStateModel
@@ -164,6 +166,12 @@ class Controller:
         to the progress reward -gamma_progress min(v, v_ref) / v_ref (zero by default).
     seed : int, optional
         Seed of the generator used by ``sampler="random"`` when ``act`` gets no ``rng``.
+    environment_model : UnicycleLaneModel or LearnedLaneModel, optional
+        p(x'|x,u). Default: the exact unicycle with isotropic ``sigma_p`` (the paper). A
+        :class:`~fepilot.rover.env_model.LearnedLaneModel` brings its predictive mean and full
+        covariance, and the exploration term ``-explore * IG`` (docs/learning.md); the policy
+        then also depends on the context (previous command, road curvature) passed to
+        :meth:`act` and :meth:`policy`.
     """
 
     def __init__(
@@ -172,6 +180,7 @@ class Controller:
         model: LinearStateModel | None = None,
         action_cost: ActionCost | None = None,
         seed: int | None = None,
+        environment_model: UnicycleLaneModel | LearnedLaneModel | None = None,
     ) -> None:
         self.params = params
         p = params
@@ -184,7 +193,17 @@ class Controller:
         self.actions: FloatArray = action_grid(
             p.v_max, p.omega_max, p.M_v, p.M_omega, p.grid_endpoint, limits
         )
-        self.environment_model = UnicycleLaneModel(p.dt, p.sigma_p)
+        self.environment_model: UnicycleLaneModel | LearnedLaneModel = (
+            environment_model if environment_model is not None
+            else UnicycleLaneModel(p.dt, p.sigma_p))
+        #: Whether p(x'|x,u) is learnable (a predictive covariance, a context).
+        self.learnable = isinstance(self.environment_model, LearnedLaneModel)
+        if self.learnable and p.sampler == "langevin":
+            raise ValueError("sampler = 'langevin' works with the fixed unicycle model only; "
+                             "use 'argmax' or 'random' with a learned environment model")
+        if abs(float(self.environment_model.dt) - p.dt) > 1e-12:
+            raise ValueError(f"environment model dt {self.environment_model.dt} s differs from "
+                             f"the controller's dt {p.dt} s")
         self.generative_model = (
             model if model is not None else LinearStateModel.load(p.model or None, p.dt, p.sigma_q)
         )
@@ -213,7 +232,7 @@ class Controller:
         self._quadratic = (
             QuadraticLoss(self.actions, p.dt, self.generative_model, self.cost, p.sigma_p,
                           p.sigma_q)
-            if p.expectation == "mean"
+            if p.expectation == "mean" and not self.learnable
             else None
         )
         self._prior_logits = {  # log q(u|x) - c_u(u), the state-independent part of the logits
@@ -239,37 +258,58 @@ class Controller:
         """The desired input of a preference, [v, omega]."""
         return u_ref_of(Preference.parse(preference), self.params.v_ref, self.params.omega_ref)
 
-    def _loss_terms(self, x: FloatArray) -> tuple[FloatArray, FloatArray, Any]:
+    def _loss_terms(
+        self, x: FloatArray, context: EnvContext | None = None
+    ) -> tuple[FloatArray, FloatArray, LossTerms]:
         """mu_p, mu_q and the loss terms for states (N, 2): arrays (N, M, ...)."""
         p = self.params
-        mu_p = self.environment_model.mean(x, self.actions)  # mu_p: exact unicycle
+        env = self.environment_model
         mu_q = self.generative_model.mean(x, self.actions)  # mu_q: learned regression
-        terms = combined_loss(  # l~ = KL(p || q) + E_p[c] + c_u (Eq. twisted_cost)
-            mu_p, p.sigma_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
+        if not isinstance(env, LearnedLaneModel):
+            mu_p = env.mean(x, self.actions)  # mu_p: exact unicycle
+            terms = combined_loss(  # l~ = KL(p || q) + E_p[c] + c_u (Eq. twisted_cost)
+                mu_p, p.sigma_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
+                expectation=p.expectation,  # type: ignore[arg-type]
+                order=p.gh_order,
+            )
+            return mu_p, mu_q, terms
+        mu_p, cov_p = env.predict(x, self.actions, context)  # the posterior predictive of p
+        terms = combined_loss_cov(  # l~ with the full predictive covariance (docs/learning.md)
+            mu_p, cov_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
             expectation=p.expectation,  # type: ignore[arg-type]
             order=p.gh_order,
         )
+        if p.explore > 0:  # l~ - explore IG(x, u): the dual-control term (docs/learning.md)
+            bonus = -p.explore * env.info_gain(x, self.actions, context)
+            terms = dataclasses.replace(terms, exploration=np.asarray(bonus, dtype=np.float64))
         return mu_p, mu_q, terms
 
-    def policy(self, x: ArrayLike, preference: Preference | str) -> RoverPolicy:
-        """pi*(u|x) with all its terms, for one state x = [d, phi] and a preference."""
+    def policy(self, x: ArrayLike, preference: Preference | str,
+               context: EnvContext | None = None) -> RoverPolicy:
+        """pi*(u|x) with all its terms, for one state x = [d, phi] and a preference.
+
+        ``context`` (previous command, road curvature) matters only to a learned environment
+        model.
+        """
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
-        mu_p, mu_q, terms = self._loss_terms(xs[None, :])
+        mu_p, mu_q, terms = self._loss_terms(xs[None, :], context)
         log_q_u = self._log_q_u[pref]
         loss = terms.loss[0]
         pi = integrated_policy(log_q_u, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
         # The same argmax as ``act`` (which may take the fast path), ties included.
-        index = self._argmax_index(xs, pref) if self._quadratic else int(argmax_index(pi.log_probs))
+        index = (self._argmax_index(xs, pref) if self._quadratic
+                 else int(argmax_index(pi.log_probs)))
         bypassed = pref is Preference.STOP
         chosen = (0.0, 0.0) if bypassed else (
             float(self.actions[index, 0]), float(self.actions[index, 1]))
         return RoverPolicy(
             actions=self.actions, log_q_u=log_q_u, mu_p=mu_p[0], mu_q=mu_q[0],
             kl=terms.kl[0], expected_cost=terms.expected_cost[0],
-            action_cost=terms.action_cost[0], loss=loss, log_probs=pi.log_probs,
-            log_Z=float(pi.log_Z), index=-1 if bypassed else index, chosen=chosen,
-            barrier=self.barrier(xs, pref, chosen), u_ref=self.u_ref(pref), preference=pref,
+            action_cost=terms.action_cost[0] + terms.exploration[0], loss=loss,
+            log_probs=pi.log_probs, log_Z=float(pi.log_Z), index=-1 if bypassed else index,
+            chosen=chosen, barrier=self.barrier(xs, pref, chosen, context),
+            u_ref=self.u_ref(pref), preference=pref,
             bypassed=bypassed,
         )
 
@@ -284,7 +324,10 @@ class Controller:
         return prefs
 
     def log_policy_batch(
-        self, states: ArrayLike, preferences: Preference | str | Sequence[Preference | str]
+        self,
+        states: ArrayLike,
+        preferences: Preference | str | Sequence[Preference | str],
+        context: EnvContext | None = None,
     ) -> FloatArray:
         """log pi*(u|x) for N states at once, (N, M); one preference or one per state."""
         xs = _check_states(states, batch=True)
@@ -292,7 +335,7 @@ class Controller:
         if self._quadratic is not None:  # exact fast path: one matrix product for all states
             prior = self._prior_rows(prefs)
             return integrated_policy(prior, self._quadratic.loss(state_features(xs))).log_probs
-        _, _, terms = self._loss_terms(xs)
+        _, _, terms = self._loss_terms(xs, context)
         log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
             self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
         return integrated_policy(log_q_u, terms.loss).log_probs
@@ -302,10 +345,11 @@ class Controller:
             return self._prior_logits[prefs[0]]
         return np.stack([self._prior_logits[p] for p in prefs])
 
-    def _argmax_index(self, x: FloatArray, pref: Preference) -> int:
+    def _argmax_index(self, x: FloatArray, pref: Preference,
+                      context: EnvContext | None = None) -> int:
         """argmax_u pi*(u|x) = argmax_u [log q(u|x) - l~(x, u)]: no normalizer needed."""
         if self._quadratic is None:
-            _, _, terms = self._loss_terms(x[None, :])
+            _, _, terms = self._loss_terms(x[None, :], context)
             return int(np.argmax(self._log_q_u[pref] - terms.loss[0]))
         d, phi = float(x[0]), float(x[1])
         f = (1.0, d, phi, math.sin(phi), math.cos(phi))
@@ -353,11 +397,13 @@ class Controller:
         x: ArrayLike,
         preference: Preference | str,
         rng: np.random.Generator | None = None,
+        context: EnvContext | None = None,
     ) -> tuple[float, float]:
         """The command (v, omega) for lane pose x = [d, phi] and a preference.
 
         Stop bypasses the policy and returns exactly (0.0, 0.0). The command is never NaN: a
-        non-finite state raises ``ValueError``.
+        non-finite state raises ``ValueError``. ``context`` matters only to a learned
+        environment model.
         """
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
@@ -368,10 +414,10 @@ class Controller:
                                langevin_config(self))
             return pick_action(res, self.params.langevin_pick)
         if self.params.sampler == "random":
-            log_probs = self.log_policy_batch(xs[None, :], pref)[0]
+            log_probs = self.log_policy_batch(xs[None, :], pref, context)[0]
             index = int(sample_index(log_probs, rng if rng is not None else self._rng))
-        else:
-            index = self._argmax_index(xs, pref)  # the paper's choice: the most probable action
+        else:  # the paper's choice: the most probable action
+            index = self._argmax_index(xs, pref, context)
         return (float(self.actions[index, 0]), float(self.actions[index, 1]))
 
     def sample(
@@ -403,7 +449,11 @@ class Controller:
         return np.asarray(self.actions[sample_index(log_probs, gen, size=int(n))], dtype=np.float64)
 
     def barrier(
-        self, x: ArrayLike, preference: Preference | str, chosen: tuple[float, float] | None = None
+        self,
+        x: ArrayLike,
+        preference: Preference | str,
+        chosen: tuple[float, float] | None = None,
+        context: EnvContext | None = None,
     ) -> bool:
         """The authors' barrier flag: |d_bar| > d_th at the next state predicted under u_ref.
 
@@ -411,5 +461,5 @@ class Controller:
         """
         pref = Preference.parse(preference)
         u = self.u_ref(pref) if pref is not Preference.NONE or chosen is None else np.array(chosen)
-        x_next = self.environment_model.mean(np.asarray(x, dtype=np.float64), u[None, :])
+        x_next = self.environment_model.mean(np.asarray(x, dtype=np.float64), u[None, :], context)
         return bool(self.cost.barrier_active(x_next)[0])

@@ -9,6 +9,8 @@ no branch, no jump.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -52,6 +54,13 @@ class UnicycleLaneModel:
         self.dt = float(dt)
         self.sigma = float(sigma)
 
-    def mean(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        """mu_p, (N, 2) x (M, 2) -> (N, M, 2)."""
+    def mean(self, x: FloatArray, u: FloatArray, context: object = None) -> FloatArray:
+        """mu_p, (N, 2) x (M, 2) -> (N, M, 2); the fixed model ignores ``context``."""
+        if np.ndim(x) == 1 and len(u) == 1:  # one state, one action: scalar math is cheapest
+            d, phi = float(x[0]), float(x[1])
+            v, omega = float(u[0][0]), float(u[0][1])
+            half = 0.5 * omega * self.dt
+            sinc = math.sin(half) / half if half != 0.0 else 1.0
+            return np.array([[d + v * self.dt * sinc * math.sin(phi + half),
+                              phi + omega * self.dt]])  # the same exact unicycle
         return unicycle_lane_step(x, u, self.dt)

@@ -71,6 +71,9 @@ class RoverParams:
     langevin_burn_in: int = 0  # steps discarded first
     langevin_chains: int = 1000  # chains per control step (one kept state each)
     langevin_pick: str = "mode"  # "mode" (highest-density sample) or "sample" (one draw)
+    # Weight of the exploration term -explore * IG(x, u) in l~ (docs/learning.md); used only with
+    # a learnable environment model, 0 = certainty equivalence.
+    explore: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -96,6 +99,7 @@ class RoverParams:
                 raise ValueError(f"parameter {name!r} must be positive and finite, got {value!r}")
         nonneg = (
             "wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th", "gamma_progress",
+            "explore",
         )
         for name in nonneg:
             value = getattr(self, name)

@@ -1,4 +1,4 @@
-"""The node's control loop and safety rules, without ROS (explicit times, real controller)."""
+"""The one drive loop and its safety rules (explicit times, a real controller, a real inbox)."""
 
 from __future__ import annotations
 
@@ -11,47 +11,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fepilot import Controller
+from fepilot.drive.config import DriveConfig
+from fepilot.drive.loop import DriveLoop, log_columns
+from fepilot.link.inbox import PreferenceInbox
 from fepilot.recording.csvlog import RunLog, read_log
 from fepilot.recording.mcap import TOPICS, McapLog, read_messages
-from fepilot.ros.loop import CSV_EXTRA_COLUMNS, LED_BARRIER, LED_NORMAL, DriveLoop, NodeConfig
 from fepilot.rover.preferences import Preference
 
 
-def _loop(ctrl: Controller, **cfg: object) -> DriveLoop:
-    return DriveLoop(ctrl, NodeConfig(robot="testbot", **cfg), clock=lambda: 0.0)  # type: ignore[arg-type]
-
-
-def test_topics_follow_the_duckietown_names() -> None:
-    c = NodeConfig(robot="duckie7")
-    assert c.lane_pose_topic == "/duckie7/lane_filter_node/lane_pose"
-    assert c.car_cmd_topic == "/duckie7/joy_mapper_node/car_cmd"
-    assert c.led_topic == "/duckie7/led_emitter_node/led_pattern"
-    assert c.gesture_topic == "/gesture_command"
-    assert c.camera_topic == "/duckie7/camera_node/image/compressed"
-    assert c.perception == "lane-filter"
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        ({"robot": "7up"}, "robot name"),
-        ({"robot": "a/b"}, "robot name"),
-        ({"robot": "bot", "pose_timeout_s": 0.0}, "pose_timeout_s"),
-        ({"robot": "bot", "pose_timeout_s": float("nan")}, "pose_timeout_s"),
-        ({"robot": "bot", "safe_mode": "panic"}, "safe_mode"),
-        ({"robot": "bot", "shutdown_stops": 0}, "shutdown_stops"),
-        ({"robot": "bot", "gesture_topic": "no spaces"}, "gesture_topic"),
-        ({"robot": "bot", "perception": "lidar"}, "perception"),
-    ],
-)
-def test_config_rejects_bad_values(kwargs: dict[str, object], match: str) -> None:
-    with pytest.raises(ValueError, match=match):
-        NodeConfig(**kwargs)  # type: ignore[arg-type]
-
-
-def test_config_rejects_unknown_keys() -> None:
-    with pytest.raises(TypeError, match="pose_timeout"):
-        NodeConfig(robot="bot", pose_timeout=1.0)  # type: ignore[call-arg]
+def _loop(ctrl: Controller, gesture_timeout_s: float = 1.0, safe_mode: str = "stop",
+          **cfg: object) -> DriveLoop:
+    inbox = PreferenceInbox(gesture_timeout_s, safe_mode)
+    return DriveLoop(ctrl, DriveConfig(**cfg), inbox, clock=lambda: 0.0)  # type: ignore[arg-type]
 
 
 def test_no_pose_gives_zero(ctrl: Controller) -> None:
@@ -139,7 +110,7 @@ def test_unknown_pose_stops_at_once_until_a_pose_is_accepted(ctrl: Controller) -
        phi=st.floats(allow_nan=True, allow_infinity=True),
        gesture=st.sampled_from(["F", "L", "R", "S", "", "?"]))
 def test_any_pose_gives_a_finite_command(d: float, phi: float, gesture: str) -> None:
-    loop = DriveLoop(_CTRL, NodeConfig(robot="bot"), clock=lambda: 0.0)
+    loop = _loop(_CTRL)
     loop.on_gesture(gesture, now=0.0)
     accepted = loop.on_lane_pose(d, phi, now=0.0)
     assert accepted == (abs(d) <= 0.5 and abs(phi) <= math.pi)
@@ -167,26 +138,20 @@ def test_silent_driver_falls_back_to_the_safe_mode(ctrl: Controller) -> None:
     assert s.preference is Preference.NONE and s.moving
 
 
-def test_leds_follow_the_barrier(ctrl: Controller, oracle: Controller) -> None:
+def test_shutdown_gives_zero_commands(ctrl: Controller) -> None:
     loop = _loop(ctrl)
-    loop.on_gesture("L", now=0.0)
+    loop.on_gesture("F", now=0.0)
     loop.on_lane_pose(0.0, 0.0, now=0.0)
-    s = loop.step(now=0.1)
-    assert loop.led_change(s) == LED_NORMAL and loop.led_change(s) is None
-    x = (0.095, 0.3)  # near the left line, turning further left
-    assert oracle.barrier(np.array(x), Preference.LEFT)
-    loop.on_lane_pose(*x, now=0.2)
-    s = loop.step(now=0.3)
-    assert s.barrier and loop.led_change(s) == LED_BARRIER
+    assert loop.step(now=0.1).moving
     stops = loop.shutdown_steps(now=0.4)
     assert len(stops) == 5 and all(not t.moving and t.reason == "shutdown" for t in stops)
-    assert loop.led_change(stops[-1]) == LED_NORMAL
 
 
 def test_logs_record_every_step(ctrl: Controller, tmp_path: Path) -> None:
     mcap = McapLog(tmp_path / "node.mcap")
-    csv = RunLog(tmp_path / "log.csv", extra_columns=CSV_EXTRA_COLUMNS)
-    loop = DriveLoop(ctrl, NodeConfig(robot="bot"), mcap=mcap, csv=csv, clock=lambda: 0.0)
+    csv = RunLog(tmp_path / "log.csv", extra_columns=log_columns(ctrl))
+    loop = DriveLoop(ctrl, DriveConfig(), PreferenceInbox(1.0, "stop"), mcap=mcap, csv=csv,
+                     clock=lambda: 0.0)
     loop.on_gesture("F", now=0.0)
     loop.on_lane_pose(0.02, 0.05, now=0.0)
     loop.on_lane_pose(float("nan"), 0.0, now=0.1)

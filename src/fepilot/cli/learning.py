@@ -1,0 +1,34 @@
+"""The options every driving command shares for the environment model (docs/learning.md)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+
+def add_learning_arguments(p: argparse.ArgumentParser) -> None:
+    """``--learn``, ``--env-model`` and ``--explore``."""
+    p.add_argument("--learn", choices=("off", "online"), default="off",
+                   help="learn the environment model p(x'|x,u) from the run's own transitions "
+                   "(online), or keep it fixed (off, the default: the paper's unicycle, or the "
+                   "--env-model posterior as it is)")
+    p.add_argument("--env-model", type=Path, default=None, metavar="FILE",
+                   help="start from a saved environment-model posterior (env_model.npz, written "
+                   "at the end of every learning run and by train-model)")
+    p.add_argument("--explore", type=float, default=None, metavar="W",
+                   help="weight of the exploration term -W * IG(x, u) (expected information "
+                   "gain about the model's parameters); default 0")
+
+
+def learning_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The rover parameters the learning options set (``explore``)."""
+    if args.explore is None:
+        return {}
+    if not (math.isfinite(args.explore) and args.explore >= 0):
+        raise ValueError(f"--explore must be a finite number >= 0, got {args.explore}")
+    if args.learn == "off" and args.env_model is None:
+        raise ValueError("--explore needs a learnable environment model: add --learn online "
+                         "or --env-model FILE")
+    return {"explore": float(args.explore)}

@@ -1,0 +1,286 @@
+"""Conjugate Bayesian linear regression: the matrix-normal-inverse-Wishart (MNIW) posterior.
+
+Model y = Theta phi + e, e ~ N(0, Sigma), with y (D,), phi (F,), Theta (D, F) and the prior
+Theta | Sigma ~ MN(M0, Sigma, V0) (cov vec Theta = V0 kron Sigma), Sigma ~ IW(Psi0, nu0).
+The derivations (batch and recursive update, forgetting, windup guard, predictive,
+information gain) are in docs/learning.md; the equation tags below refer to it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["MNIWPosterior", "RejectedUpdate"]
+
+#: Relative tolerance of the symmetry check of V and Psi.
+SYMMETRY_RTOL = 1e-9
+
+
+class RejectedUpdate(ValueError):  # noqa: N818 (the name the callers catch)
+    """An observation the posterior refused (non-finite, or a numerically broken update).
+
+    The posterior that raised it is unchanged (it is immutable); the message says why.
+    """
+
+
+def _frozen(a: FloatArray) -> FloatArray:
+    """A read-only contiguous float64 copy."""
+    out = np.array(a, dtype=np.float64, order="C", copy=True)
+    out.setflags(write=False)
+    return out
+
+
+def _spd(name: str, value: ArrayLike, size: int) -> FloatArray:
+    """Validate a symmetric positive-definite (size, size) matrix; return it symmetrized."""
+    A = np.asarray(value, dtype=np.float64)
+    if A.shape != (size, size):
+        raise ValueError(f"{name} must have shape ({size}, {size}), got {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError(f"{name} contains NaN or inf")
+    scale = float(np.max(np.abs(A))) if A.size else 0.0
+    if np.max(np.abs(A - A.T), initial=0.0) > SYMMETRY_RTOL * scale:
+        raise ValueError(f"{name} is not symmetric")
+    A = 0.5 * (A + A.T)  # a no-op, bit for bit, on an exactly symmetric matrix
+    try:
+        np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{name} is not positive definite") from None
+    return A
+
+
+@dataclass(frozen=True, eq=False)
+class MNIWPosterior:
+    """The MNIW posterior over (Theta, Sigma); every method returns a new object.
+
+    Attributes
+    ----------
+    M : array (D, F)
+        Posterior mean of Theta.
+    V : array (F, F)
+        Column covariance of Theta (the inverse of the accumulated feature precision).
+    Psi : array (D, D)
+        Inverse-Wishart scale of Sigma.
+    nu : float
+        Inverse-Wishart degrees of freedom, > D - 1.
+    n : int
+        Number of accepted observations since the prior.
+    trace_V_max : float
+        Windup guard bound: forgetting is skipped for a step whose V would have a larger
+        trace (Eq. windup). ``prior`` sets it to trace(V0); ``inf`` disables the guard.
+    """
+
+    M: FloatArray
+    V: FloatArray
+    Psi: FloatArray
+    nu: float
+    n: int = 0
+    trace_V_max: float = math.inf
+
+    def __post_init__(self) -> None:
+        M = np.asarray(self.M, dtype=np.float64)
+        if M.ndim != 2 or M.shape[0] < 1 or M.shape[1] < 1:
+            raise ValueError(f"M must have shape (D, F), got {M.shape}")
+        if not np.all(np.isfinite(M)):
+            raise ValueError("M contains NaN or inf")
+        D, F = M.shape
+        V = _spd("V", self.V, F)
+        Psi = _spd("Psi", self.Psi, D)
+        nu = float(self.nu)
+        if not (math.isfinite(nu) and nu > D - 1):
+            raise ValueError(f"nu must be finite and > D - 1 = {D - 1}, got {self.nu!r}")
+        if int(self.n) != self.n or self.n < 0:
+            raise ValueError(f"n must be a non-negative integer, got {self.n!r}")
+        if not float(self.trace_V_max) > 0:
+            raise ValueError(f"trace_V_max must be > 0 (inf disables), got {self.trace_V_max}")
+        for name, value in (("M", M), ("V", V), ("Psi", Psi)):
+            object.__setattr__(self, name, _frozen(value))
+        object.__setattr__(self, "nu", nu)
+        object.__setattr__(self, "n", int(self.n))
+        object.__setattr__(self, "trace_V_max", float(self.trace_V_max))
+
+    @classmethod
+    def prior(
+        cls, M0: ArrayLike, V0: ArrayLike, Psi0: ArrayLike, nu0: float
+    ) -> MNIWPosterior:
+        """The prior MN(M0, Sigma, V0) x IW(Psi0, nu0), with the windup bound trace(V0)."""
+        V0 = np.asarray(V0, dtype=np.float64)
+        return cls(M=np.asarray(M0), V=V0, Psi=np.asarray(Psi0), nu=nu0, n=0,
+                   trace_V_max=float(np.trace(V0)) if V0.ndim == 2 else math.inf)
+
+    @property
+    def D(self) -> int:
+        """Dimension of the target y."""
+        return int(self.M.shape[0])
+
+    @property
+    def F(self) -> int:
+        """Number of features."""
+        return int(self.M.shape[1])
+
+    def _vector(self, a: ArrayLike, size: int, name: str) -> FloatArray:
+        arr = np.asarray(a, dtype=np.float64)
+        if arr.shape != (size,):
+            raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise RejectedUpdate(f"non-finite {name}: {arr.tolist()}")
+        return arr
+
+    def update(self, phi: ArrayLike, y: ArrayLike, forget: float = 1.0) -> MNIWPosterior:
+        """One observation (phi, y), after discounting the statistics by ``forget``.
+
+        O(F^2) arithmetic (Sherman-Morrison, no F x F inverse); the new object is validated
+        (finite, V and Psi positive definite by Cholesky).
+
+        Parameters
+        ----------
+        phi : array (F,)
+            Features.
+        y : array (D,)
+            Target.
+        forget : float
+            Exponential forgetting factor lambda in (0, 1]; 1 is exact Bayes (Eq. forget).
+            Skipped (treated as 1) when the step's trace(V) would exceed ``trace_V_max``.
+
+        Raises
+        ------
+        RejectedUpdate
+            For non-finite phi or y, a non-finite or non-positive 1 + phi^T V phi, or an
+            updated V or Psi that is not finite and positive definite.
+        """
+        if not 0.0 < forget <= 1.0:
+            raise ValueError(f"forget must be in (0, 1], got {forget}")
+        phi = self._vector(phi, self.F, "phi")
+        y = self._vector(y, self.D, "y")
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is detected below
+            Vphi = self.V @ phi  # (F,)
+            quad = float(phi @ Vphi)  # phi^T V phi
+            lam = float(forget)
+            if lam < 1.0:
+                # trace of the discounted-and-updated V (Eq. windup), O(F)
+                trace_new = np.trace(self.V) / lam - (Vphi @ Vphi) / (lam * (lam + quad))
+                if not trace_new <= self.trace_V_max:
+                    lam = 1.0
+            c = 1.0 + quad / lam  # 1 + phi^T (V / lambda) phi (Eq. recursive)
+            if not (math.isfinite(c) and c > 0.0):
+                raise RejectedUpdate(f"1 + phi^T V phi = {c} is not finite and positive")
+            k = Vphi / (lam * c)  # gain: V_new phi (Eq. recursive)
+            e = y - self.M @ phi  # innovation
+            V_new = self.V / lam - np.outer(k, Vphi / lam)  # Sherman-Morrison (Eq. recursive)
+            M_new = self.M + np.outer(e, k)  # M + e k^T (Eq. recursive)
+            Psi_new = lam * self.Psi + np.outer(e, e) / c  # (Eq. recursive)
+            V_new, Psi_new = 0.5 * (V_new + V_new.T), 0.5 * (Psi_new + Psi_new.T)
+        try:
+            return MNIWPosterior(
+                M=M_new, V=V_new, Psi=Psi_new, nu=lam * self.nu + 1.0, n=self.n + 1,
+                trace_V_max=self.trace_V_max,
+            )
+        except ValueError as exc:
+            raise RejectedUpdate(f"update rejected: posterior {exc}") from exc
+
+    def update_batch(self, Phi: ArrayLike, Y: ArrayLike) -> MNIWPosterior:
+        """All T observations at once, in closed form (Eq. batch); exact Bayes, no forgetting.
+
+        Parameters
+        ----------
+        Phi : array (T, F)
+        Y : array (T, D)
+        """
+        X: FloatArray = np.asarray(Phi, dtype=np.float64)
+        T: FloatArray = np.asarray(Y, dtype=np.float64)
+        if X.ndim != 2 or T.ndim != 2 or X.shape[1] != self.F or T.shape != (
+            X.shape[0], self.D
+        ):
+            raise ValueError(
+                f"Phi must be (T, {self.F}) and Y (T, {self.D}), got {X.shape} and {T.shape}"
+            )
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(T))):
+            raise RejectedUpdate("non-finite entries in Phi or Y")
+        Lam0 = np.linalg.inv(self.V)  # V0^-1
+        Lam = Lam0 + X.T @ X  # V_n^-1 = V0^-1 + Phi^T Phi (Eq. batch)
+        V_n = np.linalg.inv(Lam)
+        M_n = np.linalg.solve(Lam, (self.M @ Lam0 + T.T @ X).T).T  # (M0 V0^-1 + Y^T Phi) V_n
+        R = T - X @ M_n.T  # residuals (T, D)
+        dM = M_n - self.M
+        Psi_n = self.Psi + R.T @ R + dM @ Lam0 @ dM.T  # the PSD form of Eq. batch's Psi_n
+        try:
+            return MNIWPosterior(
+                M=M_n, V=0.5 * (V_n + V_n.T), Psi=0.5 * (Psi_n + Psi_n.T),
+                nu=self.nu + X.shape[0], n=self.n + X.shape[0], trace_V_max=self.trace_V_max,
+            )
+        except ValueError as exc:
+            raise RejectedUpdate(f"batch update rejected: posterior {exc}") from exc
+
+    def _dof_check(self) -> float:
+        dof = self.nu - self.D - 1.0
+        if not dof > 0:
+            raise ValueError(
+                f"nu = {self.nu} must exceed D + 1 = {self.D + 1} for E[Sigma] and the "
+                "predictive covariance to exist"
+            )
+        return dof
+
+    def predictive(self, phi: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Mean and covariance of the posterior predictive of y at phi (Eq. predictive).
+
+        Parameters
+        ----------
+        phi : array (..., F)
+
+        Returns
+        -------
+        mean : array (..., D)
+            M phi.
+        cov : array (..., D, D)
+            Psi (1 + phi^T V phi) / (nu - D - 1), the covariance of the matrix Student-t.
+        """
+        dof = self._dof_check()
+        phi = np.asarray(phi, dtype=np.float64)
+        mean = np.einsum("df,...f->...d", self.M, phi)  # M phi
+        c = 1.0 + np.einsum("...f,...f->...", phi @ self.V, phi)  # 1 + phi^T V phi
+        cov = c[..., None, None] * (self.Psi / dof)
+        return np.asarray(mean, dtype=np.float64), np.asarray(cov, dtype=np.float64)
+
+    def information_gain(self, phi: ArrayLike) -> FloatArray:
+        """Mutual information I(y; Theta | Sigma) of observing y at phi, nats (Eq. info_gain).
+
+        Parameters
+        ----------
+        phi : array (..., F)
+
+        Returns
+        -------
+        array (...)
+            (D / 2) log(1 + phi^T V phi).
+        """
+        phi = np.asarray(phi, dtype=np.float64)
+        quad = np.einsum("...f,...f->...", phi @ self.V, phi)
+        return np.asarray(0.5 * self.D * np.log1p(quad), dtype=np.float64)
+
+    def expected_sigma(self) -> FloatArray:
+        """E[Sigma] = Psi / (nu - D - 1), (D, D)."""
+        return np.asarray(self.Psi / self._dof_check(), dtype=np.float64)
+
+    def theta_std(self) -> FloatArray:
+        """Marginal posterior std of each Theta_ij, sqrt(Psi_ii V_jj / (nu - D - 1)), (D, F)."""
+        dof = self._dof_check()
+        return np.asarray(
+            np.sqrt(np.outer(np.diag(self.Psi), np.diag(self.V)) / dof), dtype=np.float64
+        )
+
+    def mahalanobis2(self, phi: ArrayLike, y: ArrayLike) -> float:
+        """Squared Mahalanobis distance of y from the predictive at phi (the outlier gate).
+
+        Parameters
+        ----------
+        phi : array (F,)
+        y : array (D,)
+        """
+        mean, cov = self.predictive(phi)
+        r = np.asarray(y, dtype=np.float64) - mean
+        return float(r @ np.linalg.solve(cov, r))
