@@ -91,6 +91,21 @@ def main() -> None:
     print(f"batch of 1024 states (M = {ctrl.M}): act_batch {t_batch * 1e3:.3f} ms, "
           f"policy_batch {t_probs * 1e3:.3f} ms (target < 5 ms)")
 
+    # With the learnable environment model (docs/learning.md): the general path with the full
+    # predictive covariance, against the per-action loop of the authors above.
+    from fepilot.rover.env_model import EnvContext, LearnedLaneModel, LearnedLaneModelConfig
+
+    model = LearnedLaneModel(LearnedLaneModelConfig(dt=ctrl.params.dt))
+    learned = Controller(ctrl.params.replace(generative_state="environment"),
+                         environment_model=model)
+    ctx = EnvContext(u_hist=np.tile([0.2, 0.3], (model.config.history, 1)), kappa=2.4)
+    t_learn = time_per_call(lambda: learned.act(states[next(k) % 64], "F", context=ctx), 300)
+    x0, u0 = states[0], learned.actions[0]
+    t_obs = time_per_call(lambda: model.observe(x0, u0, ctx, x0), 300)
+    print(f"learned environment model (M = {learned.M}): Controller.act {t_learn * 1e3:.3f} "
+          f"ms/step, {t_base / t_learn:.0f}x the authors' loop; observe {t_obs * 1e3:.3f} ms "
+          f"(target: both well inside the 200 ms period)")
+
 
 if __name__ == "__main__":
     main()

@@ -45,3 +45,34 @@ def test_train_model_reproduces_shipped_file(tmp_path):
     out = fepilot("train-model", "--out", str(tmp_path / "m.npz"))
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "m.npz").read_bytes() == default_model_path().read_bytes()
+
+
+def test_train_model_from_logs_learns_a_mismatched_robot(tmp_path):
+    """A log of the fixed controller on a robot unlike the unicycle: the model learned from its
+    first 70 % predicts the last 30 % better than the nominal unicycle does."""
+    from fepilot.experiments.adapt import MISMATCH
+    from fepilot.experiments.output import write_log
+    from fepilot.experiments.runner import REALISTIC_SENSING, Testbed, run_experiment
+    from fepilot.human.scripted import load_scenario
+    from fepilot.rover.env_model import LearnedLaneModel
+    from fepilot.rover.model import LinearStateModel
+
+    r = run_experiment(Controller.from_preset("full_lap"), load_scenario("lap"), kind="lap",
+                       duration=60.0, seed=11,
+                       testbed=Testbed(vehicle=MISMATCH, sensing=REALISTIC_SENSING))
+    write_log(r, tmp_path / "log.csv")
+    out = fepilot("train-model", "--from", str(tmp_path / "log.csv"), "--out",
+                  str(tmp_path / "env_model.npz"), "--generative", str(tmp_path / "q.npz"),
+                  "--quiet")
+    assert out.returncode == 0, out.stderr
+    model = LearnedLaneModel.load(tmp_path / "env_model.npz")
+    assert model.bank.n > 200  # transitions learned (the rest: crawling, turning in place)
+    lines = {ln.split()[0]: ln for ln in out.stdout.splitlines() if ln.startswith("  ")}
+    nominal, learned = (float(w) for w in lines["phi'"].replace("rad,", "").split()[3::2])
+    assert learned < 0.8 * nominal, out.stdout
+    q = LinearStateModel.load(tmp_path / "q.npz")
+    shipped = LinearStateModel.load()  # trained on the nominal unicycle: d phi'/d omega = dt
+    assert q.coef[1, 3] < 0.8 * shipped.coef[1, 3]  # the robot turns less: q learns it too
+    bad = fepilot("train-model", "--from", str(tmp_path / "missing.csv"), "--out",
+                  str(tmp_path / "x.npz"))
+    assert bad.returncode != 0 and "missing.csv" in bad.stderr

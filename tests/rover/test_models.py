@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from fepilot.rover.cost import LaneCost
-from fepilot.rover.kinematics import unicycle_lane_step
+from fepilot.rover.kinematics import UnicycleLaneModel, unicycle_lane_step
 from fepilot.rover.model import LinearStateModel, default_model_path
 from fepilot.rover.preference_model import TruncatedGaussianPreference
 from fepilot.rover.train import TrainingSpec, train_model
@@ -40,6 +40,19 @@ def test_unicycle_step_matches_authors_formula_away_from_zero():
     d_ref = 0.02 + (v / w) * (math.cos(0.1) - math.cos(0.1 + w * dt))
     got = unicycle_lane_step(x, np.array([[v, w]]), dt)[0]
     np.testing.assert_allclose(got, [d_ref, 0.1 + w * dt], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "v, omega", [(0.2, 0.0), (0.2, 1.7), (0.1, -2.5), (0.0, 2.0), (0.25, 1e-7)]
+)
+def test_single_action_fast_path_matches_ode_integration(v, omega):
+    """UnicycleLaneModel.mean's scalar path (one state, one action) is the same exact step."""
+    x0 = np.array([-0.02, -0.7])
+    sol = solve_ivp(lambda t, s: [v * math.sin(s[1]), omega], (0, 0.2), x0, rtol=1e-12,
+                    atol=1e-12)
+    got = UnicycleLaneModel(0.2, 0.1).mean(x0, np.array([[v, omega]]))
+    assert got.shape == (1, 2)
+    np.testing.assert_allclose(got[0], sol.y[:, -1], atol=1e-10)
 
 
 def test_batch_shapes():

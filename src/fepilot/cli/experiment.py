@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
                                progress=not args.quiet))
         return 0
 
-    overrides = {**parse_overrides(args.overrides), **learning_overrides(args)}
+    overrides = {**learning_overrides(args), **parse_overrides(args.overrides)}  # --set wins
     if args.sampler is not None:
         overrides["sampler"] = args.sampler
     spec = CampaignSpec(
@@ -128,9 +128,10 @@ def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:
 
     from fepilot.experiments.adapt import MISMATCH, AdaptSpec, run_adaptation
 
-    if args.learn != "off" or args.env_model is not None:
-        raise ValueError("adapt runs its own variants (fixed, learned, learned + explore): "
-                         "--learn and --env-model do not apply")
+    if args.learn != "off" or args.env_model is not None or args.generative_state is not None:
+        raise ValueError("adapt runs its own variants (fixed, learned with q nominal, learned, "
+                         "learned + explore): --learn, --env-model and --generative-state do "
+                         "not apply")
     runs = 3 if args.runs is None else args.runs
     if runs < 1:
         raise ValueError(f"--runs must be >= 1, got {runs}")
@@ -139,7 +140,7 @@ def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:
     spec = AdaptSpec(
         seeds=tuple(range(args.seed, args.seed + runs)),
         duration=60.0 if args.duration is None else args.duration,
-        explore=1.0 if args.explore is None else args.explore,
+        explore=AdaptSpec.explore if args.explore is None else args.explore,
         vehicle=dataclasses.replace(MISMATCH, **vehicle),
         preset=args.preset or "full_lap",
     )

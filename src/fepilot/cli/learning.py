@@ -20,15 +20,23 @@ def add_learning_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--explore", type=float, default=None, metavar="W",
                    help="weight of the exploration term -W * IG(x, u) (expected information "
                    "gain about the model's parameters); default 0")
+    p.add_argument("--generative-state", choices=("model", "environment"), default=None,
+                   help="q(x'|x,u) beside a learned p: the paper's regression (model) or the "
+                   "learned model itself (environment, the default with --learn online or "
+                   "--env-model; docs/learning.md)")
 
 
 def learning_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The rover parameters the learning options set (``explore``)."""
-    if args.explore is None:
-        return {}
-    if not (math.isfinite(args.explore) and args.explore >= 0):
-        raise ValueError(f"--explore must be a finite number >= 0, got {args.explore}")
-    if args.learn == "off" and args.env_model is None:
-        raise ValueError("--explore needs a learnable environment model: add --learn online "
-                         "or --env-model FILE")
-    return {"explore": float(args.explore)}
+    """The rover parameters the learning options set (``explore``, ``generative_state``)."""
+    learnable = args.learn == "online" or args.env_model is not None
+    out: dict[str, Any] = {}
+    if args.explore is not None:
+        if not (math.isfinite(args.explore) and args.explore >= 0):
+            raise ValueError(f"--explore must be a finite number >= 0, got {args.explore}")
+        out["explore"] = float(args.explore)
+    if not learnable and (args.explore is not None or args.generative_state is not None):
+        raise ValueError("--explore and --generative-state need a learnable environment "
+                         "model: add --learn online or --env-model FILE")
+    if learnable:
+        out["generative_state"] = args.generative_state or "environment"
+    return out

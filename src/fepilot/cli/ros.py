@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--calibration and --debug-image apply only to --perception vision")
     if args.learn == "online" and args.out is None:
         raise ValueError("--learn online needs --out DIR (where env_model.npz is saved)")
-    params = load_preset(args.preset, **parse_overrides(args.set), **learning_overrides(args))
+    params = load_preset(args.preset, **{**learning_overrides(args), **parse_overrides(args.set)})
     controller = Controller(params, seed=args.seed, environment_model=environment_model(
         params.dt, args.learn, args.env_model))
     options = NodeOptions(link_host=args.link_host, link_port=args.link_port,

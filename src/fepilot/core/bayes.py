@@ -9,14 +9,16 @@ information gain) are in docs/learning.md; the equation tags below refer to it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import gammaln
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["MNIWPosterior", "RejectedUpdate"]
+__all__ = ["MNIWBank", "MNIWPosterior", "RejectedUpdate"]
 
 #: Relative tolerance of the symmetry check of V and Psi.
 SYMMETRY_RTOL = 1e-9
@@ -284,3 +286,235 @@ class MNIWPosterior:
         mean, cov = self.predictive(phi)
         r = np.asarray(y, dtype=np.float64) - mean
         return float(r @ np.linalg.solve(cov, r))
+
+
+def _spd_batch(name: str, value: ArrayLike, shape: tuple[int, int, int]) -> FloatArray:
+    """Validate a stack of symmetric positive-definite matrices; return them symmetrized."""
+    A = np.asarray(value, dtype=np.float64)
+    if A.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError(f"{name} contains NaN or inf")
+    At = np.swapaxes(A, -1, -2)
+    scale = np.max(np.abs(A), axis=(-2, -1), initial=0.0)
+    bad = np.max(np.abs(A - At), axis=(-2, -1), initial=0.0) > SYMMETRY_RTOL * scale
+    if np.any(bad):
+        raise ValueError(f"{name} is not symmetric (model {int(np.argmax(bad))})")
+    A = 0.5 * (A + At)
+    try:
+        np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{name} is not positive definite") from None
+    return A
+
+
+@dataclass(frozen=True, eq=False)
+class MNIWBank:
+    """B MNIW posteriors with the same (D, F), stacked; the methods are batched over B.
+
+    Each model b sees the same targets y but its own features phi_b (B, F). Every method is
+    the batched form of the :class:`MNIWPosterior` method of the same name (equal to B calls
+    of it, to rounding), and returns a new object.
+
+    Attributes
+    ----------
+    M : array (B, D, F)
+    V : array (B, F, F)
+    Psi : array (B, D, D)
+    nu : array (B,)
+        Each > D - 1.
+    n : int
+        Accepted observations since the prior (the same for every model).
+    trace_V_max : array (B,)
+        Windup guard bounds (Eq. windup); inf disables.
+    """
+
+    M: FloatArray
+    V: FloatArray
+    Psi: FloatArray
+    nu: FloatArray
+    n: int = 0
+    trace_V_max: FloatArray | float = math.inf
+
+    def __post_init__(self) -> None:
+        M = np.asarray(self.M, dtype=np.float64)
+        if M.ndim != 3 or min(M.shape) < 1:
+            raise ValueError(f"M must have shape (B, D, F), got {M.shape}")
+        if not np.all(np.isfinite(M)):
+            raise ValueError("M contains NaN or inf")
+        B, D, F = M.shape
+        V = _spd_batch("V", self.V, (B, F, F))
+        Psi = _spd_batch("Psi", self.Psi, (B, D, D))
+        nu = np.broadcast_to(np.asarray(self.nu, dtype=np.float64), (B,))
+        if not np.all(np.isfinite(nu) & (nu > D - 1)):
+            raise ValueError(f"nu must be finite and > D - 1 = {D - 1}, got {nu.tolist()}")
+        if int(self.n) != self.n or self.n < 0:
+            raise ValueError(f"n must be a non-negative integer, got {self.n!r}")
+        tv = np.broadcast_to(np.asarray(self.trace_V_max, dtype=np.float64), (B,))
+        if not np.all(tv > 0):
+            raise ValueError("trace_V_max must be > 0 (inf disables)")
+        for name, value in (("M", M), ("V", V), ("Psi", Psi), ("nu", nu), ("trace_V_max", tv)):
+            object.__setattr__(self, name, _frozen(value))
+        object.__setattr__(self, "n", int(self.n))
+
+    @classmethod
+    def stack(cls, posteriors: Sequence[MNIWPosterior]) -> MNIWBank:
+        """The bank of the given posteriors (same D, F; n is taken from the first)."""
+        if not posteriors:
+            raise ValueError("a bank needs at least one posterior")
+        return cls(
+            M=np.stack([p.M for p in posteriors]), V=np.stack([p.V for p in posteriors]),
+            Psi=np.stack([p.Psi for p in posteriors]),
+            nu=np.array([p.nu for p in posteriors]), n=posteriors[0].n,
+            trace_V_max=np.array([p.trace_V_max for p in posteriors]),
+        )
+
+    @classmethod
+    def repeat(cls, posterior: MNIWPosterior, B: int) -> MNIWBank:
+        """B copies of one posterior (a bank whose models share a prior)."""
+        return cls.stack([posterior] * int(B))
+
+    def __len__(self) -> int:
+        return int(self.M.shape[0])
+
+    def __getitem__(self, b: int) -> MNIWPosterior:
+        """Model b as an :class:`MNIWPosterior`."""
+        return MNIWPosterior(M=self.M[b], V=self.V[b], Psi=self.Psi[b], nu=float(self.nu[b]),
+                             n=self.n, trace_V_max=float(np.asarray(self.trace_V_max)[b]))
+
+    @property
+    def D(self) -> int:
+        """Dimension of the target y."""
+        return int(self.M.shape[1])
+
+    @property
+    def F(self) -> int:
+        """Number of features."""
+        return int(self.M.shape[2])
+
+    def _check(self, phi: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        phi_a = np.asarray(phi, dtype=np.float64)
+        y_a = np.asarray(y, dtype=np.float64)
+        if phi_a.shape != (len(self), self.F) or y_a.shape != (self.D,):
+            raise ValueError(f"phi must be ({len(self)}, {self.F}) and y ({self.D},), got "
+                             f"{phi_a.shape} and {y_a.shape}")
+        if not np.all(np.isfinite(phi_a)):
+            raise RejectedUpdate("non-finite phi")
+        if not np.all(np.isfinite(y_a)):
+            raise RejectedUpdate(f"non-finite y: {y_a.tolist()}")
+        return phi_a, y_a
+
+    def update(self, phi: ArrayLike, y: ArrayLike, forget: float = 1.0) -> MNIWBank:
+        """One observation y (D,) with features phi (B, F) for every model (Eq. recursive).
+
+        The windup guard decides per model. Raises :class:`RejectedUpdate` (and changes no
+        model) if any model's update is invalid, as :meth:`MNIWPosterior.update` would.
+        """
+        if not 0.0 < forget <= 1.0:
+            raise ValueError(f"forget must be in (0, 1], got {forget}")
+        phi, y = self._check(phi, y)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            Vphi = np.einsum("bfg,bg->bf", self.V, phi)  # (B, F)
+            quad = np.einsum("bf,bf->b", phi, Vphi)  # phi^T V phi
+            lam = np.full(len(self), float(forget))
+            if forget < 1.0:  # trace of the discounted-and-updated V (Eq. windup)
+                trace_new = (np.einsum("bff->b", self.V) / lam
+                             - np.einsum("bf,bf->b", Vphi, Vphi) / (lam * (lam + quad)))
+                lam = np.where(trace_new <= self.trace_V_max, lam, 1.0)
+            c = 1.0 + quad / lam  # (Eq. recursive)
+            if not np.all(np.isfinite(c) & (c > 0.0)):
+                raise RejectedUpdate("1 + phi^T V phi is not finite and positive")
+            k = Vphi / (lam * c)[:, None]  # gain (B, F)
+            e = y - np.einsum("bdf,bf->bd", self.M, phi)  # innovations (B, D)
+            V_new = self.V / lam[:, None, None] - k[:, :, None] * (Vphi / lam[:, None])[:, None, :]
+            M_new = self.M + e[:, :, None] * k[:, None, :]  # M + e k^T
+            Psi_new = (lam[:, None, None] * self.Psi
+                       + e[:, :, None] * e[:, None, :] / c[:, None, None])  # + e e^T / c
+            V_new = 0.5 * (V_new + np.swapaxes(V_new, 1, 2))
+            Psi_new = 0.5 * (Psi_new + np.swapaxes(Psi_new, 1, 2))
+        try:
+            return MNIWBank(M=M_new, V=V_new, Psi=Psi_new, nu=lam * self.nu + 1.0, n=self.n + 1,
+                            trace_V_max=self.trace_V_max)
+        except ValueError as exc:
+            raise RejectedUpdate(f"update rejected: posterior {exc}") from exc
+
+    def _dof(self) -> FloatArray:
+        dof = self.nu - self.D - 1.0
+        if not np.all(dof > 0):
+            raise ValueError(f"nu = {self.nu.tolist()} must exceed D + 1 = {self.D + 1} for "
+                             "E[Sigma] and the predictive covariance to exist")
+        return dof
+
+    def predictive(self, phi: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Mean (B, ..., D) and covariance (B, ..., D, D) of each model's predictive at phi.
+
+        Parameters
+        ----------
+        phi : array (B, ..., F)
+        """
+        dof = self._dof()
+        phi = np.asarray(phi, dtype=np.float64)
+        flat = self._flat(phi)  # (B, K, F)
+        mean = np.matmul(flat, np.swapaxes(self.M, 1, 2)).reshape((*phi.shape[:-1], self.D))
+        c = 1.0 + np.sum(np.matmul(flat, self.V) * flat, axis=-1)  # 1 + phi^T V_b phi, (B, K)
+        S = self.Psi / dof[:, None, None]  # E[Sigma_b]
+        cov = (c[:, :, None, None] * S[:, None]).reshape((*phi.shape[:-1], self.D, self.D))
+        return np.asarray(mean, dtype=np.float64), np.asarray(cov, dtype=np.float64)
+
+    def _flat(self, phi: FloatArray) -> FloatArray:
+        if phi.ndim < 2 or phi.shape[0] != len(self) or phi.shape[-1] != self.F:
+            raise ValueError(f"phi must be ({len(self)}, ..., {self.F}), got {phi.shape}")
+        return phi.reshape(len(self), -1, self.F)
+
+    def information_gain(self, phi: ArrayLike) -> FloatArray:
+        """I(y; Theta_b | Sigma_b) = (D / 2) log(1 + phi^T V_b phi), nats, (B, ...)."""
+        phi = np.asarray(phi, dtype=np.float64)
+        flat = self._flat(phi)
+        quad = np.sum(np.matmul(flat, self.V) * flat, axis=-1).reshape(phi.shape[:-1])
+        return np.asarray(0.5 * self.D * np.log1p(quad), dtype=np.float64)
+
+    def expected_sigma(self) -> FloatArray:
+        """E[Sigma_b] = Psi_b / (nu_b - D - 1), (B, D, D)."""
+        return np.asarray(self.Psi / self._dof()[:, None, None], dtype=np.float64)
+
+    def theta_var(self) -> FloatArray:
+        """Marginal posterior variance of each Theta_b,ij, Psi_ii V_jj / (nu - D - 1), (B, D, F)."""
+        diag_psi = np.einsum("bdd->bd", self.Psi) / self._dof()[:, None]
+        return np.asarray(diag_psi[:, :, None] * np.einsum("bff->bf", self.V)[:, None, :],
+                          dtype=np.float64)
+
+    def predictive_stats(self, phi: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """log p_b(y | phi_b) and the Mahalanobis^2 of y, each (B,) (Eq. evidence).
+
+        The posterior predictive is a multivariate Student-t with k = nu - D + 1 dof,
+        location M phi and scale c Psi / k, c = 1 + phi^T V phi, so that
+
+        log p = lgamma((nu + 1)/2) - lgamma(k/2) - (D/2) log(pi c) - (1/2) log det Psi
+                - ((nu + 1)/2) log(1 + r^T Psi^-1 r / c),  r = y - M phi;
+
+        the Mahalanobis^2 under the predictive covariance c Psi / (nu - D - 1) is
+        (nu - D - 1) r^T Psi^-1 r / c (as :meth:`MNIWPosterior.mahalanobis2`).
+
+        Parameters
+        ----------
+        phi : array (B, F)
+        y : array (D,)
+
+        Raises
+        ------
+        RejectedUpdate
+            For non-finite phi or y.
+        """
+        phi, y = self._check(phi, y)
+        D = self.D
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = y - np.einsum("bdf,bf->bd", self.M, phi)  # (B, D)
+            c = 1.0 + np.einsum("bf,bfg,bg->b", phi, self.V, phi)
+            q = np.einsum("bd,bd->b", r, np.linalg.solve(self.Psi, r[:, :, None])[:, :, 0])
+            logdet = np.linalg.slogdet(self.Psi)[1]
+            nu = self.nu
+            log_p = (gammaln(0.5 * (nu + 1.0)) - gammaln(0.5 * (nu - D + 1.0))
+                     - 0.5 * D * np.log(np.pi * c) - 0.5 * logdet
+                     - 0.5 * (nu + 1.0) * np.log1p(q / c))
+            m2 = (nu - D - 1.0) * q / c
+        return np.asarray(log_p, dtype=np.float64), np.asarray(m2, dtype=np.float64)

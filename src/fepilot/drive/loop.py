@@ -28,6 +28,7 @@ current parameters (``theta_*``).
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -55,6 +56,8 @@ from fepilot.rover.preferences import Preference
 
 __all__ = ["STEP_COLUMNS", "DriveLoop", "PreferenceSource", "ScheduledPreferences", "Step",
            "environment_model", "log_columns", "theta_of"]
+
+_log = logging.getLogger("fepilot.drive")
 
 #: Columns every loop's log.csv has beyond the authors' and ours (RunLog.COLUMNS).
 STEP_COLUMNS: tuple[str, ...] = ("pose_age_s", "known", "reason", "pred_d", "pred_phi")
@@ -137,7 +140,7 @@ class Step:
     learned : bool
         Whether this step's transition updated the environment model.
     context : EnvContext or None
-        The environment model's context of the step (previous command, road curvature).
+        The environment model's context of the step (previous commands, road curvature).
     policy : RoverPolicy or None
         pi*(u|x) with its terms (with ``DriveConfig.policy``).
     """
@@ -224,7 +227,9 @@ class DriveLoop:
         self._t0 = self._clock()
         self._wall0 = time.time()
         self._steps = 0
-        self._u_prev = np.zeros(2)  # the command of the previous period (the model's context)
+        model = controller.environment_model
+        H = int(getattr(getattr(model, "config", None), "history", 1))
+        self._u_hist = np.zeros((H, 2))  # the previous commands, most recent first (context)
         self._last: tuple[NDArray[np.float64], NDArray[np.float64], EnvContext | None] | None = (
             None)
         self._last_reason: str | None = None
@@ -235,7 +240,6 @@ class DriveLoop:
         self.poses_unknown = 0
         self.gestures_unknown = 0
         self.updates_rejected = 0
-        model = controller.environment_model
         self.learner = (model if self.config.learn == "online"
                         and isinstance(model, LearnedLaneModel) else None)
         if self.config.learn == "online" and self.learner is None:
@@ -329,10 +333,11 @@ class DriveLoop:
             k = self._steps
             self._steps += 1
         age = None if t_pose is None else t - t_pose
-        ctx = EnvContext(u_prev=self._u_prev, kappa=kappa) if self.controller.learnable else None
+        ctx = (EnvContext(u_hist=self._u_hist, kappa=kappa) if self.controller.learnable
+               else None)
         learned = False
         if self.learner is not None and pose is not None and fresh:
-            learned = self._learn(np.array(pose))
+            learned = self._learn(np.array(pose), t)
         policy: RoverPolicy | None = None
         v = omega = 0.0
         barrier = False
@@ -370,7 +375,7 @@ class DriveLoop:
                 self._last = None
         else:
             self._last = None
-        self._u_prev = u
+        self._u_hist = np.vstack([u[None, :], self._u_hist[:-1]])
         result = Step(t - self._t0, k, float(v), float(omega), pref, bool(barrier), reason,
                       used, age, policy, pose, pred, learned, ctx)
         self._record(t, result, csv_extra, truth, jpeg)
@@ -394,15 +399,26 @@ class DriveLoop:
             v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx)
         return v, omega, pol
 
-    def _learn(self, x_next: NDArray[np.float64]) -> bool:
-        """Feed the transition of the previous step to the learnable model."""
+    def _learn(self, x_next: NDArray[np.float64], now: float) -> bool:
+        """Feed the transition of the previous step to the learnable model; a refused or
+        failed update keeps the previous posterior, is logged, and never stops the loop."""
         if self._last is None or self.learner is None:
             return False
         x, u, ctx = self._last
         self._last = None
-        ok = bool(self.learner.observe(x, u, ctx or EnvContext(), x_next))
+        try:
+            ok = bool(self.learner.observe(x, u, ctx or EnvContext(), x_next))
+            reason = self.learner.last_rejection
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            ok, reason = False, f"{type(exc).__name__}: {exc}"
         if not ok:
             self.updates_rejected += 1
+            if reason is not None and not reason.startswith("not driving"):
+                _log.warning("environment model update refused: %s", reason)
+                if self.mcap is not None:
+                    self.mcap.log(self.log_time(now),
+                                  f"environment model update refused: {reason}",
+                                  level="warning")
         return ok
 
     def shutdown_steps(self, now: float | None = None) -> list[Step]:
@@ -414,7 +430,7 @@ class DriveLoop:
                 k = self._steps
                 self._steps += 1
             out.append(Step(t - self._t0, k, 0.0, 0.0, Preference.STOP, False, "shutdown"))
-        self._u_prev = np.zeros(2)
+        self._u_hist = np.zeros_like(self._u_hist)
         self._last = None
         self._record(t, out[0], None, None, None)
         return out

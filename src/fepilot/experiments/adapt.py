@@ -2,12 +2,15 @@
 
 The simulated robot has a Duckiebot's mismatch against the nominal model (speed gain 0.7, turn
 gain 0.45, 0.15 s actuation delay, first-order lags of 0.2 / 0.25 s, a wheel trim that makes it
-drift; ``MISMATCH``). The same seeds drive the paper's lap three times:
+drift; ``MISMATCH``). The same seeds drive the paper's lap four times:
 
 - ``fixed``: the paper's controller, p(x'|x,u) the nominal unicycle;
-- ``learned``: the environment model learned online from the closed loop (certainty
-  equivalence with the predictive covariance, docs/learning.md);
-- ``explore``: learned, plus the exploration term ``-explore * IG(x, u)``.
+- ``learned_q_nominal``: the environment model learned online from the closed loop, the
+  generative state model q(x'|x,u) still the paper's regression of the nominal unicycle (its
+  KL then penalizes every action by the robot's mismatch);
+- ``learned``: learned p, and q's state model follows it (``generative_state =
+  "environment"``: certainty equivalence with the predictive covariance, docs/learning.md);
+- ``explore``: as ``learned``, plus the exploration term ``-explore * IG(x, u)``.
 
 Outputs: ``metrics.json`` and a table (one-step prediction RMS in the last 30 s, in-lane
 fraction, d and phi statistics, how close the learned gains are to the robot's at 30 s and
@@ -42,9 +45,15 @@ __all__ = ["MISMATCH", "VARIANTS", "AdaptReport", "AdaptSpec", "run_adaptation",
 #: The simulated robot of the experiment: a Duckiebot on its default kinematics calibration.
 MISMATCH = VehicleConfig(speed_gain=0.7, turn_gain=0.45, delay=0.15, lag_v=0.2, lag_omega=0.25,
                          trim=0.05, wheel_noise_std=0.01)
-VARIANTS: tuple[str, ...] = ("fixed", "learned", "explore")
+VARIANTS: tuple[str, ...] = ("fixed", "learned_q_nominal", "learned", "explore")
+_OVERRIDES: dict[str, dict[str, Any]] = {
+    "fixed": {}, "learned_q_nominal": {}, "learned": {"generative_state": "environment"},
+    "explore": {"generative_state": "environment"}}
 #: The moments of the convergence report, s.
 CHECKPOINTS: tuple[float, ...] = (30.0, 60.0)
+#: A gain has converged once it stays this close to the robot's value until the end.
+TOLERANCE: dict[str, float] = {"speed_gain": 0.1, "turn_gain": 0.1, "trim_rate": 0.2,
+                               "curvature_coupling": 0.2}
 
 
 def true_gains(vehicle: VehicleConfig) -> dict[str, float]:
@@ -78,7 +87,7 @@ class AdaptSpec:
 
     seeds: tuple[int, ...] = (0, 1, 2)
     duration: float = 60.0
-    explore: float = 1.0
+    explore: float = 5.0
     vehicle: VehicleConfig = MISMATCH
     preset: str = "full_lap"
     schedule: str = "lap"
@@ -143,6 +152,11 @@ def run_metrics(result: RunResult, truth: dict[str, float]) -> dict[str, Any]:
                        "error": float(a[f"gain_{name}"][k] - truth[name])}
                 for name in GAINS}
         out["gains"] = gains
+        out["converged_at_s"] = {}
+        for name in GAINS:  # the first time after which the gain stays within tolerance
+            bad = np.flatnonzero(np.abs(a[f"gain_{name}"] - truth[name]) > TOLERANCE[name])
+            k = 0 if bad.size == 0 else int(bad[-1]) + 1
+            out["converged_at_s"][name] = None if k >= len(a["time"]) else float(a["time"][k])
     return out
 
 
@@ -169,7 +183,9 @@ def run_adaptation(spec: AdaptSpec, out: str | Path, *, figures: bool = True,
 
         for variant in VARIANTS:
             for seed in spec.seeds:
-                params = base if variant != "explore" else base.replace(explore=spec.explore)
+                params = base.replace(**_OVERRIDES[variant])
+                if variant == "explore":
+                    params = params.replace(explore=spec.explore)
                 learn = "off" if variant == "fixed" else "online"
                 ctrl = Controller(params, environment_model=environment_model(params.dt, learn))
                 result = run_experiment(ctrl, schedule, kind="lap", duration=spec.duration,
@@ -212,8 +228,15 @@ def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 name: {"abs_error_mean": float(np.mean([abs(r["gains"][t_c][name]["error"])
                                                         for r in rows])),
                        "value_mean": float(np.mean([r["gains"][t_c][name]["value"]
-                                                    for r in rows]))}
+                                                    for r in rows])),
+                       "std_mean": float(np.mean([r["gains"][t_c][name]["std"]
+                                                  for r in rows]))}
                 for name in GAINS}
+        out["converged_at_s"] = {}  # mean over the runs; None when a run never converged
+        for name in GAINS:
+            times = [r["converged_at_s"][name] for r in rows]
+            out["converged_at_s"][name] = (None if any(t is None for t in times)
+                                           else float(np.mean(times)))
     return out
 
 
@@ -225,23 +248,29 @@ def describe(metrics: dict[str, Any], out: Path, figures: Sequence[Path] = ()) -
         f"with speed gain {truth['speed_gain']:.2f}, turn gain {truth['turn_gain']:.2f}, "
         f"delay {metrics['vehicle']['delay']:.2f} s, lags {metrics['vehicle']['lag_v']:.2f}/"
         f"{metrics['vehicle']['lag_omega']:.2f} s, trim {metrics['vehicle']['trim']:.2f}",
-        f"{'variant':<9} {'RMS d (last 30 s)':>18} {'RMS phi':>9} {'in lane':>8} "
+        f"{'variant':<17} {'RMS d (last 30 s)':>18} {'RMS phi':>9} {'in lane':>8} "
         f"{'d mean':>8} {'d std':>7} {'phi mean':>9} {'phi std':>8}",
     ]
     for v, block in metrics["variants"].items():
         s = block["summary"]
         lines.append(
-            f"{v:<9} {s['rms_d_last30']['mean'] * 100:>15.2f} cm"
+            f"{v:<17} {s['rms_d_last30']['mean'] * 100:>15.2f} cm"
             f" {s['rms_phi_last30']['mean']:>9.4f}"
             f" {s['in_lane_fraction']['mean']:>8.1%} {s['d_true_mean']['mean']:>+8.4f}"
             f" {s['d_true_std']['mean']:>7.4f} {s['phi_true_mean']['mean']:>+9.4f}"
             f" {s['phi_true_std']['mean']:>8.4f}")
-    for v in ("learned", "explore"):
+    for v in ("learned_q_nominal", "learned", "explore"):
         gains = metrics["variants"][v]["summary"].get("gains", {})
         for t_c, g in gains.items():
-            parts = ", ".join(f"{name} {g[name]['value_mean']:+.3f} (true {truth[name]:+.3f})"
-                              for name in GAINS)
+            parts = ", ".join(f"{name} {g[name]['value_mean']:+.3f} ± {g[name]['std_mean']:.3f} "
+                              f"(true {truth[name]:+.3f})" for name in GAINS)
             lines.append(f"{v} at {t_c}: {parts}")
+        conv = metrics["variants"][v]["summary"].get("converged_at_s")
+        if conv:
+            tol = ", ".join(f"{TOLERANCE[n]:g}" for n in GAINS)
+            at = ", ".join(f"{n} {'not in every run' if c is None else f'{c:.0f} s'}"
+                           for n, c in conv.items())
+            lines.append(f"{v}: converged (within {tol}) at {at}")
     lines.append(f"outputs in {out}/: metrics.json, env_model_*.npz"
                  + ("".join(f", {p.name}" for p in figures)))
     return "\n".join(lines)

@@ -17,7 +17,8 @@ from fepilot.experiments.runner import RunResult
 from fepilot.human.scripted import Snapshot
 from fepilot.rover.env_model import GAINS
 
-COLORS = {"fixed": "#636e72", "learned": "#0984e3", "explore": "#e17055"}
+COLORS = {"fixed": "#636e72", "learned_q_nominal": "#fdcb6e", "learned": "#0984e3",
+          "explore": "#e17055"}
 _GAIN_LABELS = {"speed_gain": "speed gain", "turn_gain": "turn gain",
                 "trim_rate": "trim turn rate per speed [rad/m]",
                 "curvature_coupling": "curvature coupling"}

@@ -273,7 +273,10 @@ class Controller:
                 order=p.gh_order,
             )
             return mu_p, mu_q, terms
-        mu_p, cov_p = env.predict(x, self.actions, context)  # the posterior predictive of p
+        # the posterior predictive of p for each action held (docs/learning.md)
+        mu_p, cov_p = env.predict(x, self.actions, context, held=True)
+        if p.generative_state == "environment":  # q's state model follows the learned p
+            mu_q = mu_p
         terms = combined_loss_cov(  # l~ with the full predictive covariance (docs/learning.md)
             mu_p, cov_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
             expectation=p.expectation,  # type: ignore[arg-type]
@@ -461,5 +464,8 @@ class Controller:
         """
         pref = Preference.parse(preference)
         u = self.u_ref(pref) if pref is not Preference.NONE or chosen is None else np.array(chosen)
-        x_next = self.environment_model.mean(np.asarray(x, dtype=np.float64), u[None, :], context)
+        xs = np.asarray(x, dtype=np.float64)
+        env = self.environment_model
+        x_next = (env.mean(xs, u[None, :], context, held=True)
+                  if isinstance(env, LearnedLaneModel) else env.mean(xs, u[None, :]))
         return bool(self.cost.barrier_active(x_next)[0])

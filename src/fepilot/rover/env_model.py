@@ -1,15 +1,18 @@
-"""The rover's learnable environment model p(x'|x,u) = N(mu_p(x, u; Theta), Sigma).
+"""The rover's learnable environment model: a bank of actuation filters with model selection.
 
-mu_p(x, u) = x + Theta phi(x, u, ctx), with the F = 8 features of ``FEATURES`` and Theta
-learned online by conjugate Bayesian linear regression (``fepilot.core.bayes``) on the
-target y = x' - x (heading difference wrapped to (-pi, pi]). At the prior mean Theta0 the
-mean is the paper's exact one-step unicycle. Derivation and physical reading:
-docs/learning.md.
+Each candidate b of a grid of actuation models (dead time delta_b, lag tau_b) filters the
+command sequence into the mean command over the period, u_bar = sum_j c_j(delta_b, tau_b)
+u_{k-j} (``fepilot.rover.actuation``), and predicts y = x' - x = Theta phi(x, u_bar, ctx) + e
+with the F = 4 features of ``FEATURES``; each has its own conjugate MNIW posterior
+(``fepilot.core.bayes.MNIWBank``, batched), and the bank's weights are the models' posterior
+probabilities (their evidence). Predictions are the moment-matched mixture over the bank. With
+delta = tau = 0 and Theta0 the mean is the paper's exact one-step unicycle. Derivation and
+physical reading: docs/learning.md.
 """
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
 import zipfile
 from collections.abc import Mapping
@@ -20,48 +23,52 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fepilot.core.bayes import MNIWPosterior, RejectedUpdate
+from fepilot.core.bayes import MNIWBank, MNIWPosterior, RejectedUpdate
 from fepilot.core.config import check_keys
+from fepilot.rover.actuation import EnvContext, actuation_taps
 from fepilot.rover.model import write_npz_deterministic
 
 FloatArray = NDArray[np.float64]
 
-#: The feature order of phi(x, u, ctx) (docs/learning.md, "Features").
-FEATURES: tuple[str, ...] = ("S", "S_prev", "w", "w_prev", "s", "s_prev", "k", "k_prev")
+__all__ = ["FEATURES", "FILE_VERSION", "GAINS", "ROWS", "EnvContext", "LearnedLaneModel",
+           "LearnedLaneModelConfig", "nominal_theta", "nominal_theta_dict"]
+
+#: The feature order of phi(x, u_bar, ctx) (docs/learning.md, "Features").
+FEATURES: tuple[str, ...] = ("S", "w", "s", "k")
 #: The rows of Theta: the components of x = (d, phi).
 ROWS: tuple[str, ...] = ("d", "phi")
-#: Physical gains as sums of two coefficients: name -> (row, feature, feature).
-GAINS: dict[str, tuple[str, str, str]] = {
-    "speed_gain": ("d", "S", "S_prev"),  # dimensionless
-    "turn_gain": ("phi", "w", "w_prev"),  # dimensionless
-    "trim_rate": ("phi", "s", "s_prev"),  # rad/m
-    "curvature_coupling": ("phi", "k", "k_prev"),  # dimensionless, physically -speed_gain
+#: Physical gains as single coefficients: name -> (row, feature).
+GAINS: dict[str, tuple[str, str]] = {
+    "speed_gain": ("d", "S"),  # dimensionless
+    "turn_gain": ("phi", "w"),  # dimensionless
+    "trim_rate": ("phi", "s"),  # rad/m
+    "curvature_coupling": ("phi", "k"),  # dimensionless, physically -speed_gain
 }
 #: Version of the .npz layout written by ``save``.
-FILE_VERSION = 1
+FILE_VERSION = 2
 _D, _F = len(ROWS), len(FEATURES)
-_GAIN_INDEX = {name: (ROWS.index(r), FEATURES.index(a), FEATURES.index(b))
-               for name, (r, a, b) in GAINS.items()}
-_FILE_KEYS = ("M", "V", "Psi", "nu", "n", "M0", "V0", "Psi0", "nu0", "dt", "features",
-              "version")
+_GAIN_INDEX = {name: (ROWS.index(r), FEATURES.index(f)) for name, (r, f) in GAINS.items()}
+_FILE_KEYS = ("M", "V", "Psi", "nu", "n", "trace_V_max", "log_w", "M0", "V0", "Psi0", "nu0",
+              "dt", "history", "delays", "lags", "features", "version")
 
 
 def nominal_theta() -> FloatArray:
-    """Theta0 (2, 8): 1 on (d, S) and (phi, w), so mu_p is the exact unicycle."""
+    """Theta0 (2, 4): 1 on (d, S) and (phi, w), so mu_p is the exact unicycle."""
     theta = np.zeros((_D, _F))
     theta[0, FEATURES.index("S")] = 1.0
     theta[1, FEATURES.index("w")] = 1.0
     return theta
 
 
-def _theta_dict(M: FloatArray) -> dict[str, float]:
-    return {f"theta_{r}_{f}": float(M[i, j]) for i, r in enumerate(ROWS)
-            for j, f in enumerate(FEATURES)}
+def _theta_dict(M: FloatArray, delay: float, lag: float) -> dict[str, float]:
+    out = {f"theta_{r}_{f}": float(M[i, j]) for i, r in enumerate(ROWS)
+           for j, f in enumerate(FEATURES)}
+    return {**out, "theta_delay": float(delay), "theta_lag": float(lag)}
 
 
 def nominal_theta_dict() -> dict[str, float]:
-    """``theta_dict()`` of the nominal model Theta0 (the paper's fixed unicycle)."""
-    return _theta_dict(nominal_theta())
+    """``theta_dict()`` of the paper's fixed unicycle: Theta0, delay 0 s, lag 0 s."""
+    return _theta_dict(nominal_theta(), 0.0, 0.0)
 
 
 def _scalar(a: NDArray[Any], name: str) -> float:
@@ -76,43 +83,24 @@ def _wrap(a: FloatArray) -> FloatArray:
     return np.asarray(np.pi - np.mod(np.pi - a, 2.0 * np.pi), dtype=np.float64)
 
 
-@dataclass(frozen=True)
-class EnvContext:
-    """What the features need beyond (x, u); one context for all states of a call.
-
-    Attributes
-    ----------
-    u_prev : (float, float)
-        The command (v, omega) sent in the previous period (m/s, rad/s); a length-2 tuple
-        or array, stored as a tuple of floats.
-    kappa : float
-        Road curvature at the robot, 1/m (positive to the left); NaN (unknown) is read as 0.
-    """
-
-    u_prev: tuple[float, float] | FloatArray = (0.0, 0.0)
-    kappa: float = 0.0
-
-    def __post_init__(self) -> None:
-        u_prev = np.asarray(self.u_prev, dtype=np.float64)
-        if u_prev.shape != (2,) or not np.all(np.isfinite(u_prev)):
-            raise ValueError(f"u_prev must be 2 finite numbers, got {self.u_prev!r}")
-        kappa = float(self.kappa)
-        if math.isnan(kappa):
-            kappa = 0.0  # unknown curvature: the paper's straight-lane model
-        if not math.isfinite(kappa):
-            raise ValueError(f"kappa must be finite or NaN, got {self.kappa!r}")
-        object.__setattr__(self, "u_prev", (float(u_prev[0]), float(u_prev[1])))
-        object.__setattr__(self, "kappa", kappa)
+def _floats(name: str, value: Any) -> tuple[float, ...]:
+    vals = tuple(float(v) for v in value)
+    if not vals or not all(math.isfinite(v) and v >= 0 for v in vals) or len(set(vals)) < len(
+            vals):
+        raise ValueError(f"LearnedLaneModelConfig.{name} must be distinct finite numbers >= 0, "
+                         f"got {value!r}")
+    return vals
 
 
 @dataclass(frozen=True)
 class LearnedLaneModelConfig:
-    """Prior and online-learning settings of :class:`LearnedLaneModel`.
+    """Prior, actuation bank and online-learning settings of :class:`LearnedLaneModel`.
 
-    The prior (docs/learning.md, "The prior"): Theta | Sigma ~ MN(Theta0, Sigma, V0) with
-    V0 = diag(prior_std^2 / sigma_home(j)^2), sigma_home = sigma_d for S, S_prev and sigma_phi
-    for the others, and Sigma ~ IW(Psi0, nu0) with Psi0 = (nu0 - 3) diag(sigma_d^2, sigma_phi^2)
-    so that E[Sigma] = diag(sigma_d^2, sigma_phi^2).
+    The prior of every model of the bank (docs/learning.md, "The prior"):
+    Theta | Sigma ~ MN(Theta0, Sigma, V0), V0 = diag(prior_std^2 / sigma_home(j)^2) with
+    sigma_home = sigma_d for S and sigma_phi for w, s, k, and Sigma ~ IW(Psi0, nu0) with
+    Psi0 = (nu0 - 3) diag(sigma_d^2, sigma_phi^2), so that E[Sigma] = diag(sigma_d^2,
+    sigma_phi^2). The bank is the grid ``delays`` x ``lags`` (delay-major), uniform prior.
     """
 
     dt: float = 0.2  # control period, s
@@ -123,6 +111,12 @@ class LearnedLaneModelConfig:
     forget: float = 1.0  # forgetting factor lambda in (2/3, 1]; 1 is exact Bayes
     gate: float | None = 25.0  # Mahalanobis^2 outlier threshold; None or inf disables
     gate_patience: int = 5  # consecutive gated observations after which the gate opens
+    history: int = 8  # H: previous commands the actuation filters see (periods)
+    delays: tuple[float, ...] = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # candidate delta, s
+    lags: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4)  # candidate tau, s
+    # Learn only while driving: the commanded speed of this and of the previous period at
+    # least this (m/s). Slower, the motors' deadband rules and the model is not linear.
+    min_speed: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("dt", "prior_std", "sigma_d", "sigma_phi"):
@@ -138,6 +132,12 @@ class LearnedLaneModelConfig:
             raise ValueError(f"gate must be > 0, None or inf, got {self.gate}")
         if int(self.gate_patience) != self.gate_patience or self.gate_patience < 0:
             raise ValueError(f"gate_patience must be an integer >= 0, got {self.gate_patience}")
+        if not (math.isfinite(self.min_speed) and self.min_speed >= 0):
+            raise ValueError(f"min_speed must be a finite number >= 0, got {self.min_speed!r}")
+        if int(self.history) != self.history or self.history < 1:
+            raise ValueError(f"history must be an integer >= 1, got {self.history!r}")
+        object.__setattr__(self, "delays", _floats("delays", self.delays))
+        object.__setattr__(self, "lags", _floats("lags", self.lags))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> LearnedLaneModelConfig:
@@ -146,29 +146,44 @@ class LearnedLaneModelConfig:
         return cls(**dict(data))
 
     def prior(self) -> MNIWPosterior:
-        """The MNIW prior described in the class docstring."""
-        sigma_home = np.where(np.isin(FEATURES, ("S", "S_prev")), self.sigma_d, self.sigma_phi)
+        """The MNIW prior of each model, described in the class docstring."""
+        sigma_home = np.where(np.array(FEATURES) == "S", self.sigma_d, self.sigma_phi)
         V0 = np.diag(self.prior_std**2 / sigma_home**2)  # Var Theta_ij = E[Sigma_ii] V0_jj
         Psi0 = (self.nu0 - _D - 1) * np.diag([self.sigma_d**2, self.sigma_phi**2])
         return MNIWPosterior.prior(nominal_theta(), V0, Psi0, self.nu0)
 
+    def grid(self) -> tuple[FloatArray, FloatArray]:
+        """The bank's candidate (delay, lag), each (B,), delay-major, s."""
+        delay, lag = np.meshgrid(self.delays, self.lags, indexing="ij")
+        return delay.reshape(-1), lag.reshape(-1)
+
 
 class LearnedLaneModel:
-    """p(x'|x,u) = N(x + Theta phi(x, u, ctx), Sigma), learned online (docs/learning.md).
+    """p(x'|x,u): the mixture over a bank of actuation models, learned online (docs/learning.md).
 
     Parameters
     ----------
     config : LearnedLaneModelConfig, optional
     prior : MNIWPosterior, optional
-        Overrides ``config.prior()`` (``load`` uses the file's prior); must be (2, 8).
+        The prior of every model; overrides ``config.prior()`` (``load`` uses the file's);
+        must be (2, 4).
 
     Attributes
     ----------
-    posterior, prior : MNIWPosterior
+    bank : MNIWBank
+        The B posteriors, (B, 2, 4) etc.
+    log_w : array (B,)
+        Log posterior probabilities of the models (normalized).
+    prior : MNIWPosterior
+    delays, lags : arrays (B,)
+        Each model's (delta, tau), s.
+    taps : array (B, H + 1)
+        Each model's actuation filter c_j(delta_b, tau_b).
     dt : float
         Control period, s.
     sigma : float
-        sqrt of the mean diagonal of E[Sigma] (the scalar of the isotropic protocol).
+        sqrt of the mean diagonal of the mixture's E[Sigma] (the scalar of the isotropic
+        protocol).
     accepted, rejected : int
         Observations accepted / refused (gated or ``RejectedUpdate``) since construction.
     last_rejection : str or None
@@ -183,24 +198,95 @@ class LearnedLaneModel:
         if self.prior.M.shape != (_D, _F):
             raise ValueError(f"prior must be ({_D}, {_F}), got {self.prior.M.shape}")
         self.dt = float(self.config.dt)
+        self.history = int(self.config.history)
+        self.delays, self.lags = self.config.grid()
+        self.taps = actuation_taps(self.delays, self.lags, self.dt, self.history)  # (Eq. taps)
         self.reset()
 
+    @property
+    def B(self) -> int:
+        """Number of actuation models in the bank."""
+        return int(self.delays.shape[0])
+
+    @property
+    def weights(self) -> FloatArray:
+        """Posterior probabilities w_b of the models, (B,)."""
+        return np.asarray(np.exp(self.log_w), dtype=np.float64)
+
+    @property
+    def map_index(self) -> int:
+        """Index of the most probable actuation model."""
+        return int(np.argmax(self.log_w))
+
+    def _average(self, a: FloatArray) -> FloatArray:
+        """sum_b w_b a_b, as a_ref + sum_b w_b (a_b - a_ref) (ref the MAP): exact if all agree."""
+        ref = a[self.map_index]
+        return np.asarray(ref + np.tensordot(self.weights, a - ref, axes=(0, 0)),
+                          dtype=np.float64)
+
     def _sigma(self) -> float:
-        return float(np.sqrt(np.mean(np.diag(self.posterior.expected_sigma()))))
+        S = self._average(self.bank.expected_sigma())
+        return float(np.sqrt(np.mean(np.diag(S))))
 
     def reset(self) -> None:
-        """Back to the prior; the counters restart."""
-        self.posterior: MNIWPosterior = self.prior
+        """Back to the prior (every model, uniform weights); the counters restart."""
+        self.bank: MNIWBank = MNIWBank.repeat(self.prior, self.B)
+        self.log_w: FloatArray = np.full(self.B, -math.log(self.B))  # uniform prior
         self.accepted = 0
         self.rejected = 0
+        self.skipped = 0  # transitions outside the linear region (config.min_speed)
         self.last_rejection: str | None = None
         self._gated_run = 0
         self.sigma = self._sigma()
 
+    def mean_command(self, u: ArrayLike, ctx: EnvContext | None = None,
+                     held: bool = False) -> FloatArray:
+        """u_bar_b = c_b0 u + sum_{j>=1} c_bj u_{k-j} for every model and action (Eq. taps).
+
+        Parameters
+        ----------
+        u : array (M, 2)
+            Actions (v, omega), m/s and rad/s.
+        ctx : EnvContext, optional
+            The previous commands (default: zeros).
+        held : bool
+            The action held through the filter: u_bar = u (the taps sum to 1).
+
+        Returns
+        -------
+        array (B, M, 2)
+        """
+        u = np.asarray(u, dtype=np.float64)
+        if u.ndim != 2 or u.shape[1] != 2:
+            raise ValueError(f"u must be (M, 2), got {u.shape}")
+        if held:
+            return np.broadcast_to(u, (self.B, *u.shape))
+        past = self.taps[:, 1:] @ (ctx or EnvContext()).history(self.history)  # (B, 2)
+        return np.asarray(self.taps[:, :1, None] * u[None] + past[:, None, :], dtype=np.float64)
+
+    def _phi(self, x: FloatArray, u: ArrayLike, ctx: EnvContext | None,
+             held: bool) -> FloatArray:
+        """Features (B', N, M, F) for states x (N, 2); B' = 1 when ``held`` (all models agree)."""
+        ctx = ctx or EnvContext()
+        heading = x[None, :, 1:2]  # (1, N, 1)
+        u_bar = self.mean_command(u, ctx, held)  # (B, M, 2)
+        if held:
+            u_bar = u_bar[:1]
+        dt = self.dt
+        v, omega = u_bar[:, None, :, 0], u_bar[:, None, :, 1]  # (B', 1, M)
+        half = 0.5 * omega * dt  # h_bar = omega_bar dt / 2
+        S = v * dt * np.sinc(half / np.pi) * np.sin(heading + half)  # the unicycle's delta d
+        out = np.empty((*S.shape, _F))
+        out[..., 0] = S
+        out[..., 1] = omega * dt  # w
+        out[..., 2] = v * dt  # s
+        out[..., 3] = ctx.kappa * v * dt  # k
+        return out
+
     def features(
-        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None
+        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None, held: bool = False
     ) -> FloatArray:
-        """phi(x, u, ctx) in the order of ``FEATURES``.
+        """phi_b(x, u_bar_b, ctx) in the order of ``FEATURES``, for every model.
 
         Parameters
         ----------
@@ -209,89 +295,138 @@ class LearnedLaneModel:
         u : array (M, 2)
             Actions (v, omega), m/s and rad/s.
         ctx : EnvContext, optional
-            Previous command and curvature (default: zeros).
+            Previous commands and curvature (default: zeros).
+        held : bool
+            The action held through the filter (u_bar = u for every model).
 
         Returns
         -------
-        array (N, M, 8), or (M, 8) for a single state
+        array (B, N, M, 4), or (B, M, 4) for a single state
         """
-        ctx = ctx or EnvContext()
-        x = np.asarray(x, dtype=np.float64)
-        u = np.asarray(u, dtype=np.float64)
-        if x.shape[-1:] != (2,) or x.ndim > 2 or u.ndim != 2 or u.shape[1] != 2:
-            raise ValueError(f"x must be (N, 2) or (2,) and u (M, 2), got {x.shape}, {u.shape}")
-        single = x.ndim == 1
-        heading = (x[None, :] if single else x)[:, 1:2]  # (N, 1)
-        dt = self.dt
-        v, omega = u[:, 0], u[:, 1]  # (M,)
-        v_prev, omega_prev = ctx.u_prev
-        half = 0.5 * omega * dt  # h = omega dt / 2
-        half_prev = 0.5 * omega_prev * dt
-        S = v * dt * np.sinc(half / np.pi) * np.sin(heading + half)  # unicycle's delta d
-        S_prev = v_prev * dt * np.sinc(half_prev / np.pi) * np.sin(heading + half_prev)
-        cols = (S, S_prev, omega * dt, omega_prev * dt, v * dt, v_prev * dt,
-                ctx.kappa * v * dt, ctx.kappa * v_prev * dt)
-        shape = (heading.shape[0], u.shape[0])
-        out = np.stack([np.broadcast_to(c, shape) for c in cols], axis=-1)  # (N, M, F)
-        return out[0] if single else out
+        xs = self._states(x)
+        out = np.broadcast_to(self._phi(xs, u, ctx, held), (self.B, xs.shape[0],
+                                                             np.shape(u)[0], _F))
+        return out[:, 0] if np.ndim(x) == 1 else out
 
-    def mean(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None) -> FloatArray:
-        """mu_p = x + M phi(x, u, ctx) under the posterior mean, (N, M, 2) or (M, 2)."""
+    @staticmethod
+    def _states(x: ArrayLike) -> FloatArray:
+        xs = np.asarray(x, dtype=np.float64)
+        if xs.shape[-1:] != (2,) or xs.ndim > 2:
+            raise ValueError(f"x must be (N, 2) or (2,), got {xs.shape}")
+        return xs.reshape(-1, 2)
+
+    def _mixture(self, x: FloatArray, u: ArrayLike, ctx: EnvContext | None,
+                 held: bool, cov: bool) -> tuple[FloatArray, FloatArray | None]:
+        """Mixture mean of y (N, M, D) and, if ``cov``, covariance (N, M, D, D) (Eq. mixture)."""
+        phi = self._phi(self._states(x), u, ctx, held)  # (B', N, M, F)
+        _, N, M_, F = phi.shape
+        K, B = N * M_, self.B
+        flat = phi.reshape(-1, K, F)  # (B', K, F)
+        w, ref = self.weights, self.map_index
+        delta_b = np.matmul(flat, np.swapaxes(self.bank.M, 1, 2))  # M_b phi_b, (B, K, D)
+        dev = delta_b - delta_b[ref]
+        delta = delta_b[ref] + (w @ dev.reshape(B, -1)).reshape(K, _D)  # exact if all agree
+        if not cov:
+            return delta.reshape(N, M_, _D), None
+        c = 1.0 + np.sum(np.matmul(flat, self.bank.V) * flat, axis=-1)  # 1 + phi^T V_b phi
+        S = self.bank.expected_sigma().reshape(B, _D * _D)  # E[Sigma_b]
+        out = ((w[:, None] * c).T @ S).reshape(K, _D, _D)  # sum_b w_b C_b
+        dev = dev - (delta - delta_b[ref])  # mu_b - mu, (B, K, D)
+        for i in range(_D):  # + sum_b w_b (mu_b - mu)(mu_b - mu)^T, the spread between models
+            for j in range(i, _D):
+                out[:, i, j] += w @ (dev[..., i] * dev[..., j])
+                out[:, j, i] = out[:, i, j]
+        return delta.reshape(N, M_, _D), out.reshape(N, M_, _D, _D)
+
+    def mean(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None,
+             held: bool = False) -> FloatArray:
+        """mu_p = x + sum_b w_b M_b phi_b, (N, M, 2) or (M, 2); ``held`` as in ``features``."""
         x = np.asarray(x, dtype=np.float64)
-        delta = np.einsum("...f,df->...d", self.features(x, u, ctx), self.posterior.M)
-        return np.asarray(x[..., None, :] + delta, dtype=np.float64)
+        delta, _ = self._mixture(x, u, ctx, held, cov=False)
+        out = x.reshape(-1, 1, 2) + delta
+        return np.asarray(out[0] if x.ndim == 1 else out, dtype=np.float64)
 
     def predict(
-        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None
+        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None, held: bool = False
     ) -> tuple[FloatArray, FloatArray]:
-        """Moment-matched predictive: mean (N, M, 2) and covariance (N, M, 2, 2).
+        """Moment-matched mixture predictive: mean (N, M, 2) and covariance (N, M, 2, 2).
 
-        For a single state (2,), (M, 2) and (M, 2, 2).
+        mean = x + sum_b w_b mu_b, cov = sum_b w_b (C_b + (mu_b - mu)(mu_b - mu)^T), with
+        (mu_b, C_b) each model's Student-t moments (Eq. mixture). For a single state (2,):
+        (M, 2) and (M, 2, 2). ``held`` as in :meth:`features` (what the policy uses).
         """
         x = np.asarray(x, dtype=np.float64)
-        delta, cov = self.posterior.predictive(self.features(x, u, ctx))  # (Eq. predictive)
-        return np.asarray(x[..., None, :] + delta, dtype=np.float64), cov
+        delta, cov = self._mixture(x, u, ctx, held, cov=True)
+        assert cov is not None
+        mean = x.reshape(-1, 1, 2) + delta
+        if x.ndim == 1:
+            return np.asarray(mean[0], dtype=np.float64), cov[0]
+        return np.asarray(mean, dtype=np.float64), cov
 
     def info_gain(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None) -> FloatArray:
-        """IG(x, u) = I(x'; Theta | Sigma), nats, (N, M) or (M,) (Eq. info_gain)."""
-        return self.posterior.information_gain(self.features(x, u, ctx))
+        """sum_b w_b IG_b(x, u), IG_b = I(x'; Theta_b | Sigma_b, b), nats, (N, M) or (M,).
+
+        The features are those of the next observation (not held) (Eq. info_gain_bank).
+        """
+        xs = self._states(x)
+        phi = self._phi(xs, u, ctx, held=False)  # (B, N, M, F)
+        ig = self.bank.information_gain(phi)  # (B, N, M)
+        out = (self.weights @ ig.reshape(self.B, -1)).reshape(ig.shape[1:])
+        return np.asarray(out[0] if np.ndim(x) == 1 else out, dtype=np.float64)
 
     def observe(
         self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None, x_next: ArrayLike
     ) -> bool:
         """Learn from one transition x -(u)-> x_next, each (2,); True if accepted.
 
-        Refused (False, posterior kept, reason in ``last_rejection``) when the update raises
-        :class:`RejectedUpdate`, or when the Mahalanobis^2 of y under the predictive exceeds
-        ``config.gate`` -- unless ``gate_patience`` consecutive observations were gated: then
-        the gate stays open until an observation passes it again (docs, "Gating").
+        Every model is updated with its own features (Eq. recursive) and its weight with its
+        predictive density of y (Eq. evidence). Refused (False, bank and weights kept, reason
+        in ``last_rejection``) when an update raises :class:`RejectedUpdate`, or when the
+        weight-averaged Mahalanobis^2 of y exceeds ``config.gate`` -- unless ``gate_patience``
+        consecutive observations were gated: then the gate stays open until an observation
+        passes it again (docs, "Gating"). Skipped (False, counted in ``skipped``) when the
+        commanded speed of this or the previous period is below ``config.min_speed``: crawling
+        and turning in place are ruled by the motors' deadband, which the linear model is not
+        (docs, "The operating region").
         """
         x, u, x_next = (np.asarray(a, dtype=np.float64) for a in (x, u, x_next))
         if x.shape != (2,) or u.shape != (2,) or x_next.shape != (2,):
             raise ValueError(f"x, u, x_next must be (2,), got {x.shape}, {u.shape}, {x_next.shape}")
+        v_prev = (ctx or EnvContext()).u_prev[0]
+        if not (u[0] >= self.config.min_speed and v_prev >= self.config.min_speed):
+            self.skipped += 1  # crawling or turning in place: the deadband, not the model
+            self.last_rejection = (f"not driving: v = {u[0]:.3g}, previous {v_prev:.3g} m/s "
+                                   f"< min_speed {self.config.min_speed:g}")
+            return False
+        lam = self.config.forget
         try:
-            with np.errstate(invalid="ignore"):  # non-finite input: rejected by update
-                phi = self.features(x, u[None, :], ctx)[0]  # (F,)
+            with np.errstate(invalid="ignore"):  # non-finite input: rejected below
+                phi = self.features(x, u[None, :], ctx)[:, 0]  # (B, F)
                 y = x_next - x
                 y[1] = _wrap(y[1])  # heading difference in (-pi, pi]
+            log_p, m2 = self.bank.predictive_stats(phi, y)  # (Eq. evidence)
+            if not np.all(np.isfinite(log_p)):
+                raise RejectedUpdate("non-finite predictive density")
             gate = self.config.gate
-            finite = bool(np.all(np.isfinite(phi)) and np.all(np.isfinite(y)))
-            if finite and gate is not None and math.isfinite(gate):
-                m2 = self.posterior.mahalanobis2(phi, y)
-                if m2 <= gate:
+            if gate is not None and math.isfinite(gate):
+                m2_bar = float(self.weights @ m2)  # the weight-averaged Mahalanobis^2
+                if m2_bar <= gate:
                     self._gated_run = 0
                 elif self._gated_run < self.config.gate_patience:
                     self._gated_run += 1
                     raise RejectedUpdate(
-                        f"gated: Mahalanobis^2 {m2:.3g} > gate {gate:g} "
+                        f"gated: Mahalanobis^2 {m2_bar:.3g} > gate {gate:g} "
                         f"({self._gated_run} in a row)"
                     )
-            posterior = self.posterior.update(phi, y, forget=self.config.forget)
+            bank = self.bank.update(phi, y, forget=lam)
         except RejectedUpdate as exc:
             self.rejected += 1
             self.last_rejection = str(exc)
             return False
-        self.posterior = posterior
+        log_w = lam * self.log_w + log_p  # log w_b + log p_b(y) (Eq. evidence; Eq. forget_w)
+        top = float(np.max(log_w))
+        self.log_w = log_w - (top + math.log(float(np.sum(np.exp(log_w - top)))))
+        self.bank = bank
         self.accepted += 1
         self.last_rejection = None
         self.sigma = self._sigma()
@@ -299,31 +434,56 @@ class LearnedLaneModel:
 
     @property
     def theta(self) -> FloatArray:
-        """The posterior mean of Theta, (2, 8)."""
-        return self.posterior.M
+        """The mixture mean of Theta, sum_b w_b M_b, (2, 4)."""
+        return self._average(self.bank.M)
+
+    @property
+    def map_posterior(self) -> MNIWPosterior:
+        """The posterior of the most probable actuation model."""
+        return self.bank[self.map_index]
 
     def theta_dict(self) -> dict[str, float]:
-        """{"theta_d_S": ..., "theta_phi_w": ...}: every coefficient, by row and feature."""
-        return _theta_dict(self.posterior.M)
+        """{"theta_d_S": ..., "theta_phi_k": ..., "theta_delay": s, "theta_lag": s}, means."""
+        w = self.weights
+        return _theta_dict(self.theta, float(w @ self.delays), float(w @ self.lags))
 
     def gains(self) -> dict[str, float]:
-        """The physical gains of ``GAINS`` (sums of a coefficient and its _prev partner)."""
-        M = self.posterior.M
-        return {name: float(M[i, a] + M[i, b]) for name, (i, a, b) in _GAIN_INDEX.items()}
+        """The physical gains of ``GAINS``: mixture means of single coefficients."""
+        theta = self.theta
+        return {name: float(theta[i, j]) for name, (i, j) in _GAIN_INDEX.items()}
 
     def gain_std(self) -> dict[str, float]:
-        """Posterior std of each gain: var(a + b) = (V_aa + V_bb + 2 V_ab) Psi_ii / (nu - 3)."""
-        V, E_sigma = self.posterior.V, self.posterior.expected_sigma()
-        return {name: float(np.sqrt(E_sigma[i, i] * (V[a, a] + V[b, b] + 2 * V[a, b])))
-                for name, (i, a, b) in _GAIN_INDEX.items()}
+        """Mixture std of each gain: sqrt(sum_b w_b (Var_b + (m_b - m)^2)), within + between."""
+        M, theta = self.bank.M, self.theta
+        total = self._average(self.bank.theta_var() + (M - theta) ** 2)  # (D, F)
+        return {name: float(np.sqrt(total[i, j])) for name, (i, j) in _GAIN_INDEX.items()}
+
+    def actuation(self) -> dict[str, Any]:
+        """The actuation posterior: MAP and mean (and std) of delay and lag, s, and the weights.
+
+        Keys: delay_map, lag_map, weight_map, delay_mean, lag_mean, delay_std, lag_std
+        (floats) and weights, delays, lags (arrays (B,)).
+        """
+        w, b = self.weights, self.map_index
+        mean_d, mean_l = float(w @ self.delays), float(w @ self.lags)
+        return {
+            "delay_map": float(self.delays[b]), "lag_map": float(self.lags[b]),
+            "weight_map": float(w[b]), "delay_mean": mean_d, "lag_mean": mean_l,
+            "delay_std": math.sqrt(max(float(w @ (self.delays - mean_d) ** 2), 0.0)),
+            "lag_std": math.sqrt(max(float(w @ (self.lags - mean_l) ** 2), 0.0)),
+            "weights": w, "delays": self.delays.copy(), "lags": self.lags.copy(),
+        }
 
     def save(self, path: str | Path) -> None:
-        """Write posterior, prior, dt and feature names to an .npz, byte-deterministically."""
-        post, prior = self.posterior, self.prior
+        """Write bank, weights, prior, grid, dt and feature names to an .npz, deterministically."""
+        bank, prior, cfg = self.bank, self.prior, self.config
         arrays: dict[str, NDArray[Any]] = {
-            "M": post.M, "V": post.V, "Psi": post.Psi, "nu": np.array(post.nu),
-            "n": np.array(post.n, dtype=np.int64), "M0": prior.M, "V0": prior.V,
-            "Psi0": prior.Psi, "nu0": np.array(prior.nu), "dt": np.array(self.dt),
+            "M": bank.M, "V": bank.V, "Psi": bank.Psi, "nu": bank.nu,
+            "n": np.array(bank.n, dtype=np.int64), "trace_V_max": np.asarray(bank.trace_V_max),
+            "log_w": self.log_w, "M0": prior.M, "V0": prior.V, "Psi0": prior.Psi,
+            "nu0": np.array(prior.nu), "dt": np.array(self.dt),
+            "history": np.array(self.history, dtype=np.int64),
+            "delays": np.array(cfg.delays), "lags": np.array(cfg.lags),
             "features": np.array(FEATURES, dtype="<U16"),
             "version": np.array(FILE_VERSION, dtype=np.int64),
         }
@@ -333,21 +493,28 @@ class LearnedLaneModel:
     def load(
         cls, path: str | Path, config: LearnedLaneModelConfig | None = None
     ) -> LearnedLaneModel:
-        """Read a file written by ``save``; the file's prior and dt win over ``config``'s.
+        """Read a file written by ``save``; its prior, grid and history win over ``config``'s.
+
+        ``config`` provides forget and the gate; its dt must equal the file's.
 
         Raises
         ------
         FileNotFoundError
             If there is no such file.
         ValueError
-            If it is not a valid model file, its features differ from ``FEATURES``, or its
-            dt differs from ``config.dt``.
+            If it is not a valid version-2 model file (a version-1 file, of the 8-feature model
+            without the actuation bank, is refused with a message saying so), its features
+            differ from ``FEATURES``, or its dt differs from ``config.dt``.
         """
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"environment model file not found: {p}")
         try:
             with np.load(p, allow_pickle=False) as data:
+                if "version" in data.files and _scalar(np.array(data["version"]), "version") == 1:
+                    raise ValueError(
+                        "it is a version-1 file (the 8-feature model without the actuation "
+                        f"bank), this model reads version {FILE_VERSION}: learn it anew")
                 missing = [k for k in _FILE_KEYS if k not in data.files]
                 if missing:
                     raise ValueError(f"lacks {missing} (has {sorted(data.files)})")
@@ -356,10 +523,8 @@ class LearnedLaneModel:
             raise ValueError(f"environment model file {p} is not valid: {exc}") from exc
         names = tuple(str(f) for f in a["features"].reshape(-1))
         if names != FEATURES:
-            raise ValueError(
-                f"environment model file {p}: feature set mismatch, file has "
-                f"{json.dumps(names)}, this model uses {json.dumps(FEATURES)}"
-            )
+            raise ValueError(f"environment model file {p}: feature set mismatch, file has "
+                             f"{list(names)}, this model uses {list(FEATURES)}")
         try:
             version = _scalar(a["version"], "version")
             if version != FILE_VERSION:
@@ -368,13 +533,21 @@ class LearnedLaneModel:
             cfg = config or LearnedLaneModelConfig(dt=dt)
             if cfg.dt != dt:
                 raise ValueError(f"dt = {dt} s in the file but {cfg.dt} s in the config")
+            cfg = dataclasses.replace(cfg, history=int(_scalar(a["history"], "history")),
+                                      delays=tuple(a["delays"].tolist()),
+                                      lags=tuple(a["lags"].tolist()))
             prior = MNIWPosterior.prior(a["M0"], a["V0"], a["Psi0"], _scalar(a["nu0"], "nu0"))
-            n = _scalar(a["n"], "n")
-            posterior = MNIWPosterior(M=a["M"], V=a["V"], Psi=a["Psi"], nu=_scalar(a["nu"], "nu"),
-                                      n=int(n) if n.is_integer() else -1,
-                                      trace_V_max=prior.trace_V_max)
             model = cls(cfg, prior=prior)
-            model.posterior = posterior
+            n = _scalar(a["n"], "n")
+            bank = MNIWBank(M=a["M"], V=a["V"], Psi=a["Psi"], nu=a["nu"],
+                            n=int(n) if n.is_integer() else -1, trace_V_max=a["trace_V_max"])
+            log_w = np.asarray(a["log_w"], dtype=np.float64)
+            if len(bank) != model.B or log_w.shape != (model.B,):
+                raise ValueError(f"the bank has {len(bank)} models and {log_w.shape} weights, "
+                                 f"the grid {model.B}")
+            if not (np.all(np.isfinite(log_w)) and abs(np.logaddexp.reduce(log_w)) < 1e-9):
+                raise ValueError("log_w is not a normalized finite log-probability vector")
+            model.bank, model.log_w = bank, log_w
             model.sigma = model._sigma()
         except (TypeError, ValueError) as exc:
             raise ValueError(f"environment model file {p}: {exc}") from exc

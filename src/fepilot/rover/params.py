@@ -19,6 +19,7 @@ from fepilot.core.loss import EXPECTATIONS
 SAMPLERS: tuple[str, ...] = ("argmax", "random", "langevin")
 LANGEVIN_METHODS: tuple[str, ...] = ("mala", "ula")
 LANGEVIN_PICKS: tuple[str, ...] = ("mode", "sample")
+GENERATIVE_STATES: tuple[str, ...] = ("model", "environment")
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,10 @@ class RoverParams:
     # Weight of the exploration term -explore * IG(x, u) in l~ (docs/learning.md); used only with
     # a learnable environment model, 0 = certainty equivalence.
     explore: float = 0.0
+    # The generative state model q(x'|x,u) beside a learned environment model: "model" (the
+    # regression file, as in the paper) or "environment" (mu_q = the learned mu_p, so that
+    # KL(p || q) keeps only its covariance part; docs/learning.md, "The generative model").
+    generative_state: str = "model"
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -112,6 +117,9 @@ class RoverParams:
             raise ValueError(
                 f"parameter 'expectation' must be one of {EXPECTATIONS}, got {self.expectation!r}"
             )
+        if self.generative_state not in GENERATIVE_STATES:
+            raise ValueError(f"parameter 'generative_state' must be one of {GENERATIVE_STATES}, "
+                             f"got {self.generative_state!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"parameter 'sampler' must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.langevin_burn_in < 0:
