@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fepilot.experiments.adapt import MISMATCH, VARIANTS, AdaptSpec, run_adaptation, true_gains
 from fepilot.sim.vehicle import Vehicle
@@ -53,3 +54,39 @@ def test_short_adaptation_run_writes_metrics_and_figures(tmp_path: Path) -> None
     np.testing.assert_allclose(a["pred_phi"][k], a["phi"][k] + a["chosen_omega"][k] * 0.2,
                                atol=1e-12)
     assert "fixed" in report.text and "learned" in report.text
+
+
+def _learned_gain_errors(seeds: tuple[int, ...], phi_std: float) -> dict[str, float]:
+    from fepilot.drive.loop import environment_model
+    from fepilot.experiments.runner import Testbed, run_experiment
+    from fepilot.human.scripted import load_scenario
+    from fepilot.rover.controller import Controller
+    from fepilot.rover.params import load_preset
+    from fepilot.sim.vehicle import SensingNoise
+
+    params = load_preset("full_lap").replace(generative_state="environment")
+    truth = true_gains(MISMATCH)
+    errors: dict[str, list[float]] = {k: [] for k in truth}
+    for seed in seeds:
+        ctrl = Controller(params, environment_model=environment_model(params.dt, "online"))
+        r = run_experiment(ctrl, load_scenario("lap"), kind="lap", duration=60.0, seed=seed,
+                           testbed=Testbed(vehicle=MISMATCH,
+                                           sensing=SensingNoise(0.01, phi_std)), learn="online")
+        assert np.all(np.abs(r.path_d) <= r.track.lane_width / 2)  # learning stays in the lane
+        for k, g in ctrl.environment_model.gains().items():
+            errors[k].append(g - truth[k])
+    return {k: float(np.mean(v)) for k, v in errors.items()}
+
+
+@pytest.mark.slow
+def test_learned_gains_converge_to_the_robots_on_held_out_seeds() -> None:
+    """60 s of the lap on seeds not used in the design (docs/experiments.md): speed gain, trim
+    and curvature coupling within 0.1 / 0.2 / 0.1 of the robot's; the turn gain is biased high
+    by the closed loop on a noisy heading (0.05 rad) and unbiased at 0.02 rad."""
+    err = _learned_gain_errors((7, 8, 9), phi_std=0.05)
+    assert abs(err["speed_gain"]) < 0.1
+    assert abs(err["trim_rate"]) < 0.2
+    assert abs(err["curvature_coupling"]) < 0.1
+    assert 0.0 < err["turn_gain"] < 0.25  # the documented closed-loop bias
+    quiet = _learned_gain_errors((7, 8), phi_std=0.02)
+    assert abs(quiet["turn_gain"]) < 0.1

@@ -38,17 +38,21 @@ def _frozen(a: FloatArray) -> FloatArray:
     return out
 
 
-def _spd(name: str, value: ArrayLike, size: int) -> FloatArray:
-    """Validate a symmetric positive-definite (size, size) matrix; return it symmetrized."""
+def _spd(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    """Validate a symmetric positive-definite matrix, or a stack of them (shape (..., n, n));
+    return it symmetrized."""
     A = np.asarray(value, dtype=np.float64)
-    if A.shape != (size, size):
-        raise ValueError(f"{name} must have shape ({size}, {size}), got {A.shape}")
+    if A.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {A.shape}")
     if not np.all(np.isfinite(A)):
         raise ValueError(f"{name} contains NaN or inf")
-    scale = float(np.max(np.abs(A))) if A.size else 0.0
-    if np.max(np.abs(A - A.T), initial=0.0) > SYMMETRY_RTOL * scale:
-        raise ValueError(f"{name} is not symmetric")
-    A = 0.5 * (A + A.T)  # a no-op, bit for bit, on an exactly symmetric matrix
+    At = np.swapaxes(A, -1, -2)
+    scale = np.max(np.abs(A), axis=(-2, -1), initial=0.0)
+    bad = np.max(np.abs(A - At), axis=(-2, -1), initial=0.0) > SYMMETRY_RTOL * scale
+    if np.any(bad):
+        which = f" (model {int(np.argmax(bad))})" if A.ndim > 2 else ""
+        raise ValueError(f"{name} is not symmetric{which}")
+    A = 0.5 * (A + At)  # a no-op, bit for bit, on an exactly symmetric matrix
     try:
         np.linalg.cholesky(A)
     except np.linalg.LinAlgError:
@@ -91,8 +95,8 @@ class MNIWPosterior:
         if not np.all(np.isfinite(M)):
             raise ValueError("M contains NaN or inf")
         D, F = M.shape
-        V = _spd("V", self.V, F)
-        Psi = _spd("Psi", self.Psi, D)
+        V = _spd("V", self.V, (F, F))
+        Psi = _spd("Psi", self.Psi, (D, D))
         nu = float(self.nu)
         if not (math.isfinite(nu) and nu > D - 1):
             raise ValueError(f"nu must be finite and > D - 1 = {D - 1}, got {self.nu!r}")
@@ -288,26 +292,6 @@ class MNIWPosterior:
         return float(r @ np.linalg.solve(cov, r))
 
 
-def _spd_batch(name: str, value: ArrayLike, shape: tuple[int, int, int]) -> FloatArray:
-    """Validate a stack of symmetric positive-definite matrices; return them symmetrized."""
-    A = np.asarray(value, dtype=np.float64)
-    if A.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {A.shape}")
-    if not np.all(np.isfinite(A)):
-        raise ValueError(f"{name} contains NaN or inf")
-    At = np.swapaxes(A, -1, -2)
-    scale = np.max(np.abs(A), axis=(-2, -1), initial=0.0)
-    bad = np.max(np.abs(A - At), axis=(-2, -1), initial=0.0) > SYMMETRY_RTOL * scale
-    if np.any(bad):
-        raise ValueError(f"{name} is not symmetric (model {int(np.argmax(bad))})")
-    A = 0.5 * (A + At)
-    try:
-        np.linalg.cholesky(A)
-    except np.linalg.LinAlgError:
-        raise ValueError(f"{name} is not positive definite") from None
-    return A
-
-
 @dataclass(frozen=True, eq=False)
 class MNIWBank:
     """B MNIW posteriors with the same (D, F), stacked; the methods are batched over B.
@@ -343,8 +327,8 @@ class MNIWBank:
         if not np.all(np.isfinite(M)):
             raise ValueError("M contains NaN or inf")
         B, D, F = M.shape
-        V = _spd_batch("V", self.V, (B, F, F))
-        Psi = _spd_batch("Psi", self.Psi, (B, D, D))
+        V = _spd("V", self.V, (B, F, F))
+        Psi = _spd("Psi", self.Psi, (B, D, D))
         nu = np.broadcast_to(np.asarray(self.nu, dtype=np.float64), (B,))
         if not np.all(np.isfinite(nu) & (nu > D - 1)):
             raise ValueError(f"nu must be finite and > D - 1 = {D - 1}, got {nu.tolist()}")
