@@ -89,8 +89,10 @@ class LiveSystem:
     def __init__(self, config: LiveConfig, controller: Controller | None = None,
                  testbed: Testbed | None = None, render: RenderFn | None = None) -> None:
         self.config = config
-        if controller is None:
-            params = load_preset(config.preset)
+        if controller is None:  # a learned p brings q's state model along (docs/learning.md)
+            learnable = config.learn == "online" or config.env_model is not None
+            params = load_preset(config.preset,
+                                 **({"generative_state": "environment"} if learnable else {}))
             controller = Controller(params, seed=config.seed, environment_model=environment_model(
                 params.dt, config.learn, config.env_model))
         self.controller = controller
