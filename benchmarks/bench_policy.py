@@ -100,8 +100,15 @@ def main() -> None:
                          environment_model=model)
     ctx = EnvContext(u_hist=np.tile([0.2, 0.3], (model.config.history, 1)), kappa=2.4)
     t_learn = time_per_call(lambda: learned.act(states[next(k) % 64], "F", context=ctx), 300)
-    x0, u0 = states[0], learned.actions[0]
-    t_obs = time_per_call(lambda: model.observe(x0, u0, ctx, x0), 300)
+    u0 = np.array([0.2, 0.5])  # driving: inside the model's operating region (min_speed)
+    x0 = states[:, None, :] + rng.normal(0.0, [0.01, 0.05], (64, 2))[:, None, :]
+
+    def observe() -> None:
+        i = next(k) % 64
+        model.observe(states[i], u0, ctx, x0[i, 0])
+
+    t_obs = time_per_call(observe, 300)
+    assert model.accepted > 0 and model.skipped == 0
     print(f"learned environment model (M = {learned.M}): Controller.act {t_learn * 1e3:.3f} "
           f"ms/step, {t_base / t_learn:.0f}x the authors' loop; observe {t_obs * 1e3:.3f} ms "
           f"(target: both well inside the 200 ms period)")

@@ -155,7 +155,8 @@ def _describe(spec: CampaignSpec, out: Path, metrics: list[dict[str, Any]],
     ]
     where = out if len(metrics) == 1 else out / "run_000"
     files = "log.csv, metrics.json, config.toml, schedule.toml" + (
-        ", run.mcap" if spec.mcap else "")
+        ", run.mcap" if spec.mcap else "") + (
+        ", env_model.npz" if spec.learn == "online" or spec.env_model else "")
     lines.append(f"outputs in {out}/: " + (files if len(metrics) == 1
                  else f"run_NNN/ (one per seed: {files}) and summary.json"))
     if figures != "none":
