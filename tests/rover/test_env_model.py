@@ -444,3 +444,31 @@ def test_learning_skips_crawling_and_turning_in_place() -> None:
     assert "min_speed" in (model.last_rejection or "")
     assert model.observe(x, np.array([0.2, 0.0]), hist, x + np.array([0.0056, 0.0]))
     assert model.accepted == 1
+
+
+def test_a_window_of_transitions_is_one_update_with_summed_features() -> None:
+    """window = W: W chained transitions give the same bank as one update of the increment
+    x_{k+W} - x_k with the sum of the per-step features (Eq. window); a broken chain restarts."""
+    cfg = LearnedLaneModelConfig(min_speed=0.0, gate=None, window=3)
+    model = LearnedLaneModel(cfg)
+    rng = np.random.default_rng(3)
+    xs = np.cumsum(rng.normal(0.0, [0.003, 0.03], (4, 2)), axis=0)
+    us = np.c_[rng.uniform(0.1, 0.25, 3), rng.uniform(-2, 2, 3)]
+    hist = np.zeros((cfg.history, 2))
+    ctxs, phis = [], []
+    for k in range(3):
+        ctxs.append(EnvContext(u_hist=hist, kappa=0.5 * k))
+        phis.append(model.features(xs[k], us[k][None], ctxs[k])[:, 0])
+        hist = np.vstack([us[k][None], hist[:-1]])
+    for k in range(2):
+        assert model.observe(xs[k], us[k], ctxs[k], xs[k + 1])
+        assert model.bank.n == 0 and model.pending == k + 1  # waiting for the window
+    assert model.observe(xs[2], us[2], ctxs[2], xs[3])
+    y = xs[3] - xs[0]
+    want = LearnedLaneModel(cfg).bank.update(phis[0] + phis[1] + phis[2], y)
+    np.testing.assert_allclose(model.bank.M, want.M, rtol=1e-12, atol=1e-15)
+    assert model.accepted == 3 and model.pending == 0
+    # a transition that does not start where the last one ended starts a new chain
+    assert model.observe(xs[0], us[0], ctxs[0], xs[1])
+    assert model.observe(xs[2], us[2], ctxs[2], xs[3])  # gap: restarts, nothing learned
+    assert model.pending == 1 and model.accepted == 3

@@ -117,6 +117,9 @@ class LearnedLaneModelConfig:
     # Learn only while driving: the commanded speed of this and of the previous period at
     # least this (m/s). Slower, the motors' deadband rules and the model is not linear.
     min_speed: float = 0.1
+    # W: consecutive transitions summed into one learning increment x_{k+W} - x_k (docs,
+    # "Multi-step increments"); 1 learns from every one-step increment.
+    window: int = 1
 
     def __post_init__(self) -> None:
         for name in ("dt", "prior_std", "sigma_d", "sigma_phi"):
@@ -134,6 +137,8 @@ class LearnedLaneModelConfig:
             raise ValueError(f"gate_patience must be an integer >= 0, got {self.gate_patience}")
         if not (math.isfinite(self.min_speed) and self.min_speed >= 0):
             raise ValueError(f"min_speed must be a finite number >= 0, got {self.min_speed!r}")
+        if int(self.window) != self.window or self.window < 1:
+            raise ValueError(f"window must be an integer >= 1, got {self.window!r}")
         if int(self.history) != self.history or self.history < 1:
             raise ValueError(f"history must be an integer >= 1, got {self.history!r}")
         object.__setattr__(self, "delays", _floats("delays", self.delays))
@@ -235,6 +240,8 @@ class LearnedLaneModel:
         self.accepted = 0
         self.rejected = 0
         self.skipped = 0  # transitions outside the linear region (config.min_speed)
+        self._window: tuple[FloatArray, FloatArray, FloatArray, int] | None = None
+        self.pending = 0  # transitions waiting in the current window
         self.last_rejection: str | None = None
         self._gated_run = 0
         self.sigma = self._sigma()
@@ -395,14 +402,37 @@ class LearnedLaneModel:
         v_prev = (ctx or EnvContext()).u_prev[0]
         if not (u[0] >= self.config.min_speed and v_prev >= self.config.min_speed):
             self.skipped += 1  # crawling or turning in place: the deadband, not the model
+            self._window = None
             self.last_rejection = (f"not driving: v = {u[0]:.3g}, previous {v_prev:.3g} m/s "
                                    f"< min_speed {self.config.min_speed:g}")
             return False
+        with np.errstate(invalid="ignore"):  # non-finite input: rejected below
+            phi = self.features(x, u[None, :], ctx)[:, 0]  # (B, F)
+        # A chain of W transitions is one increment: y = x_{k+W} - x_k, phi = sum of the
+        # W per-step features (Eq. window). A transition that does not start where the last
+        # one ended starts a new chain.
+        win = self._window
+        if win is None or not np.array_equal(win[1], x):
+            win = (x.copy(), x, np.zeros_like(phi), 0)
+        start, _, phi_sum, n = win
+        phi_sum = phi_sum + phi
+        n += 1
+        if n < self.config.window:
+            self._window = (start, x_next.copy(), phi_sum, n)
+            self.pending = n
+            self.last_rejection = None
+            return True
+        self._window = None
+        self.pending = 0
+        return self._update(start, phi_sum, x_next, n)
+
+    def _update(self, x0: FloatArray, phi: FloatArray, x_end: FloatArray, n: int) -> bool:
+        """One Bayesian update of every model with the increment x_end - x0 over ``n`` periods
+        and the summed features ``phi`` (B, F)."""
         lam = self.config.forget
         try:
             with np.errstate(invalid="ignore"):  # non-finite input: rejected below
-                phi = self.features(x, u[None, :], ctx)[:, 0]  # (B, F)
-                y = x_next - x
+                y = x_end - x0
                 y[1] = _wrap(y[1])  # heading difference in (-pi, pi]
             log_p, m2 = self.bank.predictive_stats(phi, y)  # (Eq. evidence)
             if not np.all(np.isfinite(log_p)):
@@ -420,14 +450,14 @@ class LearnedLaneModel:
                     )
             bank = self.bank.update(phi, y, forget=lam)
         except RejectedUpdate as exc:
-            self.rejected += 1
+            self.rejected += n
             self.last_rejection = str(exc)
             return False
         log_w = lam * self.log_w + log_p  # log w_b + log p_b(y) (Eq. evidence; Eq. forget_w)
         top = float(np.max(log_w))
         self.log_w = log_w - (top + math.log(float(np.sum(np.exp(log_w - top)))))
         self.bank = bank
-        self.accepted += 1
+        self.accepted += n
         self.last_rejection = None
         self.sigma = self._sigma()
         return True
