@@ -472,3 +472,30 @@ def test_a_window_of_transitions_is_one_update_with_summed_features() -> None:
     assert model.observe(xs[0], us[0], ctxs[0], xs[1])
     assert model.observe(xs[2], us[2], ctxs[2], xs[3])  # gap: restarts, nothing learned
     assert model.pending == 1 and model.accepted == 3
+
+
+def test_the_evidence_window_scores_models_on_a_multi_step_prediction() -> None:
+    """evidence_window = E: the parameters learn every increment, the weights change once per
+    E increments by each model's predictive density of x_{k+E} - x_k under the bank of E
+    increments ago (Eq. evidence_window), computed here with MNIWBank directly."""
+    cfg = LearnedLaneModelConfig(min_speed=0.0, gate=None, evidence_window=3,
+                                 delays=(0.0, 0.15), lags=(0.0, 0.2))
+    model = LearnedLaneModel(cfg)
+    rng = np.random.default_rng(8)
+    xs = np.cumsum(rng.normal(0.0, [0.003, 0.03], (4, 2)), axis=0)
+    us = np.c_[rng.uniform(0.1, 0.25, 3), rng.uniform(-2, 2, 3)]
+    hist = np.zeros((cfg.history, 2))
+    bank0, log_w0 = model.bank, model.log_w.copy()
+    phi_sum = 0.0
+    for k in range(3):
+        ctx = EnvContext(u_hist=hist, kappa=0.0)
+        phi_sum = phi_sum + model.features(xs[k], us[k][None], ctx)[:, 0]
+        assert model.observe(xs[k], us[k], ctx, xs[k + 1])
+        if k < 2:
+            np.testing.assert_array_equal(model.log_w, log_w0)  # weights wait for the window
+        hist = np.vstack([us[k][None], hist[:-1]])
+    assert model.bank.n == 3  # the parameters learned every step
+    log_p, _ = bank0.predictive_stats(phi_sum, xs[3] - xs[0])
+    want = log_w0 + log_p
+    want -= np.log(np.sum(np.exp(want - want.max()))) + want.max()
+    np.testing.assert_allclose(model.log_w, want, atol=1e-12)

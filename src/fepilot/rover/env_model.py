@@ -120,6 +120,9 @@ class LearnedLaneModelConfig:
     # W: consecutive transitions summed into one learning increment x_{k+W} - x_k (docs,
     # "Multi-step increments"); 1 learns from every one-step increment.
     window: int = 1
+    # E: the actuation models' evidence is scored on E-increment predictions from the bank as
+    # it was E increments ago (docs, "The evidence window"); 1 scores every increment.
+    evidence_window: int = 1
 
     def __post_init__(self) -> None:
         for name in ("dt", "prior_std", "sigma_d", "sigma_phi"):
@@ -139,6 +142,9 @@ class LearnedLaneModelConfig:
             raise ValueError(f"min_speed must be a finite number >= 0, got {self.min_speed!r}")
         if int(self.window) != self.window or self.window < 1:
             raise ValueError(f"window must be an integer >= 1, got {self.window!r}")
+        if int(self.evidence_window) != self.evidence_window or self.evidence_window < 1:
+            raise ValueError(f"evidence_window must be an integer >= 1, "
+                             f"got {self.evidence_window!r}")
         if int(self.history) != self.history or self.history < 1:
             raise ValueError(f"history must be an integer >= 1, got {self.history!r}")
         object.__setattr__(self, "delays", _floats("delays", self.delays))
@@ -242,6 +248,7 @@ class LearnedLaneModel:
         self.skipped = 0  # transitions outside the linear region (config.min_speed)
         self._window: tuple[FloatArray, FloatArray, FloatArray, int] | None = None
         self.pending = 0  # transitions waiting in the current window
+        self._evidence: tuple[MNIWBank, FloatArray, FloatArray, FloatArray, int] | None = None
         self.last_rejection: str | None = None
         self._gated_run = 0
         self.sigma = self._sigma()
@@ -453,9 +460,26 @@ class LearnedLaneModel:
             self.rejected += n
             self.last_rejection = str(exc)
             return False
-        log_w = lam * self.log_w + log_p  # log w_b + log p_b(y) (Eq. evidence; Eq. forget_w)
-        top = float(np.max(log_w))
-        self.log_w = log_w - (top + math.log(float(np.sum(np.exp(log_w - top)))))
+        E = self.config.evidence_window
+        if E > 1:  # score the models on the E-increment prediction (Eq. evidence_window)
+            ev = self._evidence
+            if ev is None or not np.array_equal(ev[3], x0):
+                ev = (self.bank, x0.copy(), np.zeros_like(phi), x0, 0)
+            bank0, start, phi_e, _, m = ev
+            phi_e, m = phi_e + phi, m + 1
+            if m < E:
+                self._evidence = (bank0, start, phi_e, x_end.copy(), m)
+                log_p = None
+            else:
+                self._evidence = None
+                y_e = x_end - start
+                y_e[1] = _wrap(y_e[1])
+                log_p, _ = bank0.predictive_stats(phi_e, y_e)
+                lam = lam**E
+        if log_p is not None:
+            log_w = lam * self.log_w + log_p  # log w_b + log p_b(y) (Eq. evidence; forget_w)
+            top = float(np.max(log_w))
+            self.log_w = log_w - (top + math.log(float(np.sum(np.exp(log_w - top)))))
         self.bank = bank
         self.accepted += n
         self.last_rejection = None
