@@ -1,9 +1,11 @@
 """The closed loop of the paper's experiments: sensor -> controller -> vehicle, one run at a time.
 
-Per control period k (t = k dt): the sensor estimates (d, phi) from the simulated world, the
-scripted operator gives the preference in force, the controller picks (v, omega) and the
-vehicle holds it for dt. The controller sees only the estimate and the preference; the ground
-truth is recomputed from the logged poses after the run (one vectorized ``lane_pose`` call).
+Per control period k (t = k dt): the sensor estimates (d, phi) from the simulated world and
+pushes it into the one drive loop (:class:`~fepilot.drive.loop.DriveLoop`, with its safety
+rules and, with ``learn = "online"``, the learning of the environment model), the scripted
+operator gives the preference in force, the loop picks (v, omega) and the vehicle holds it for
+dt. The controller sees only the estimate and the preference; the ground truth is recomputed
+from the logged poses after the run (one vectorized ``lane_pose`` call).
 """
 
 from __future__ import annotations
@@ -93,14 +95,18 @@ class RunResult:
     ----------
     arrays : dict of str to array (K,)
         The RunLog columns (``time, step, d, phi, gesture_v, ...``) plus ``s`` (unwrapped
-        progress along the road centre line, m), ``confidence`` and ``known`` (False: no
-        estimate, the safe reaction shaped the command).
+        progress along the road centre line, m), ``confidence``, ``known`` (False: no
+        estimate, the safe reaction shaped the command), the environment model's one-step
+        prediction ``pred_d, pred_phi`` and parameters ``theta_*`` (with learning also
+        ``gain_*`` and ``gain_std_*``).
     path : array (K * n_sub + 1, 3)
         Poses (x, y, theta) at every integration sub-step.
     path_d : array (K * n_sub + 1,)
         True d along ``path``.
     track, schedule, controller, testbed, kind, seed, duration
         What the run used.
+    policies : dict of int to RoverPolicy
+        pi*(u|x) at the steps asked for with ``policy_steps``.
     """
 
     arrays: dict[str, NDArray[Any]]

@@ -17,14 +17,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fepilot.drive.config import SafeReaction
 from fepilot.perception.estimator import LaneEstimate, LanePoseEstimator
 from fepilot.sim.camera import Camera, Effects
 from fepilot.sim.env import LaneFollowingEnv
 from fepilot.sim.track import Track
 from fepilot.sim.vehicle import SensingNoise
 
-__all__ = ["SafeReaction", "VisionSensor", "make_vision_sensor", "vision_env"]
+__all__ = ["VisionSensor", "make_vision_sensor", "vision_env"]
 
 class VisionSensor:
     """Camera + lane-pose estimator as a ``LaneSensor`` (``--perception vision``).

@@ -461,6 +461,7 @@ class LearnedLaneModel:
             self.last_rejection = str(exc)
             return False
         E = self.config.evidence_window
+        score: FloatArray | None = log_p  # what the weights learn from this increment
         if E > 1:  # score the models on the E-increment prediction (Eq. evidence_window)
             ev = self._evidence
             if ev is None or not np.array_equal(ev[3], x0):
@@ -469,15 +470,15 @@ class LearnedLaneModel:
             phi_e, m = phi_e + phi, m + 1
             if m < E:
                 self._evidence = (bank0, start, phi_e, x_end.copy(), m)
-                log_p = None
+                score = None
             else:
                 self._evidence = None
                 y_e = x_end - start
                 y_e[1] = _wrap(y_e[1])
-                log_p, _ = bank0.predictive_stats(phi_e, y_e)
+                score, _ = bank0.predictive_stats(phi_e, y_e)
                 lam = lam**E
-        if log_p is not None:
-            log_w = lam * self.log_w + log_p  # log w_b + log p_b(y) (Eq. evidence; forget_w)
+        if score is not None:
+            log_w = lam * self.log_w + score  # log w_b + log p_b(y) (Eq. evidence; forget_w)
             top = float(np.max(log_w))
             self.log_w = log_w - (top + math.log(float(np.sum(np.exp(log_w - top)))))
         self.bank = bank
