@@ -178,3 +178,24 @@ def test_online_learning_in_the_live_loop_saves_the_posterior(make_system):
     np.testing.assert_array_equal(saved.theta, model.theta)
     again = make_system(env_model=system.out / "env_model.npz")
     np.testing.assert_array_equal(again.controller.environment_model.theta, model.theta)
+
+
+def test_a_slow_first_frame_is_not_a_stale_pose(make_system):
+    """The pose is stamped when the measurement is done: a sensor that takes longer than the
+    pose timeout (a camera pipeline warming up) still drives the step it measured for."""
+    import time as _time
+
+    from fepilot.sim.sensors import TruthSensor
+
+    class SlowSensor(TruthSensor):
+        def measure(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            _time.sleep(0.6)  # longer than the 0.5 s pose timeout
+            return super().measure(*args, **kwargs)
+
+    system = make_system()
+    system.sensor = SlowSensor()
+    system.submit("F", "test")
+    snap = system.step_once()
+    system.stop()
+    assert snap["chosen"]["v"] > 0  # driven by the fresh pose, not stopped as stale
+    assert read_log(system.log_path)["reason"][0] == "control"

@@ -44,15 +44,16 @@ class SimulatedRobot:
         self.command = (0.0, 0.0)
         self.confidence: float | None = None
 
-    def sense(self, loop: DriveLoop, t: float, now: float | None = None) -> bool:
+    def sense(self, loop: DriveLoop, t: float, real_time: bool = False) -> bool:
         """Measure at the true pose at simulated time ``t`` (s) and push the result into
-        ``loop`` at loop time ``now`` (default: ``t``).
+        ``loop``: stamped ``t`` (simulated time), or with ``real_time`` by the loop's own clock
+        once the measurement is done (a slow camera frame then ages like a real one).
 
         Returns whether the loop accepted an estimate.
         """
-        now = t if now is None else now
         d, phi, self.confidence = self.sensor.measure(
             self.track, self.vehicle.pose, self.rng, t=t, command=self.command)
+        now = None if real_time else t
         if math.isfinite(d) and math.isfinite(phi):
             kappa = getattr(self.sensor, "kappa", math.nan)
             return loop.on_lane_pose(d, phi, now=now, kappa=kappa)

@@ -302,7 +302,7 @@ class LiveSystem:
         t = self.step_index * self.params.dt
         status = self.inbox.status()
         truth = self.track.lane_pose(*pose)
-        self.robot.sense(self.loop, t, now=time.monotonic())
+        self.robot.sense(self.loop, t, real_time=True)
         frame = self.frames.latest() if self.mcap is not None else None
         s = self.loop.step(truth=(truth.d, truth.phi),
                            jpeg=None if frame is None else frame.jpeg)
