@@ -454,6 +454,9 @@ class DriveLoop:
             if s.policy is not None:
                 self.mcap.policy(lt, s.policy.actions, s.policy.probs, chosen=(s.v, s.omega),
                                  barrier=s.barrier)
+                if s.policy.cbf_fallback:
+                    self.mcap.log(lt, "no action satisfies the safety constraint: the safest "
+                                  "one was taken", level="warning")
             if s.pred is not None:
                 self.mcap.env_model(lt, s.pred, self.theta())
             if jpeg is not None:

@@ -17,6 +17,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fepilot.core.constraints import (
+    cbf_satisfied,
+    constrain_log_prior,
+    gaussian_interval_probability,
+)
 from fepilot.core.loss import LossTerms, combined_loss, combined_loss_cov
 from fepilot.core.policy import integrated_policy
 from fepilot.core.protocols import ActionCost
@@ -69,6 +74,8 @@ class RoverPolicy:
     preference : Preference
     bypassed : bool
         True for Stop: the policy is computed for display but (0, 0) is sent.
+    cbf_fallback : bool
+        With a hard safety constraint: no action satisfied it, the safest one was kept.
     """
 
     actions: FloatArray
@@ -87,6 +94,7 @@ class RoverPolicy:
     u_ref: FloatArray
     preference: Preference
     bypassed: bool
+    cbf_fallback: bool = False
 
     @property
     def probs(self) -> FloatArray:
@@ -126,7 +134,8 @@ class RoverPolicy:
                     "v": float(self.actions[i, 0]),
                     "omega": float(self.actions[i, 1]),
                     "prob": float(probs[i]),
-                    "log_q_u": float(self.log_q_u[i]),
+                    "log_q_u": (float(self.log_q_u[i]) if math.isfinite(self.log_q_u[i])
+                                else None),  # None: excluded by a hard constraint
                     "mu_p": [float(self.mu_p[i, 0]), float(self.mu_p[i, 1])],
                     "mu_q": [float(self.mu_q[i, 0]), float(self.mu_q[i, 1])],
                     "kl": float(self.kl[i]),
@@ -207,9 +216,12 @@ class Controller:
         self.generative_model = (
             model if model is not None else LinearStateModel.load(p.model or None, p.dt, p.sigma_q)
         )
-        self.cost = LaneCost(
-            p.d_scale, p.phi_scale, p.gamma_d, p.gamma_phi, p.gamma_c, p.gamma_barrier, p.beta,
-            p.d_th,
+        if p.safety != "soft" and p.sampler == "langevin":
+            raise ValueError("safety = 'cbf' or 'both' constrains the action grid: use sampler "
+                             "'argmax' or 'random'")
+        self.cost = LaneCost(  # safety = "cbf": the hard constraint replaces the soft barrier
+            p.d_scale, p.phi_scale, p.gamma_d, p.gamma_phi, p.gamma_c,
+            0.0 if p.safety == "cbf" else p.gamma_barrier, p.beta, p.d_th,
         )
         self.preference_model = TruncatedGaussianPreference(p.sigma_v, p.sigma_omega)
         c_u = np.zeros(len(self.actions)) if action_cost is None else action_cost(self.actions)
@@ -232,7 +244,7 @@ class Controller:
         self._quadratic = (
             QuadraticLoss(self.actions, p.dt, self.generative_model, self.cost, p.sigma_p,
                           p.sigma_q)
-            if p.expectation == "mean" and not self.learnable
+            if p.expectation == "mean" and not self.learnable and p.safety == "soft"
             else None
         )
         self._prior_logits = {  # log q(u|x) - c_u(u), the state-independent part of the logits
@@ -297,7 +309,8 @@ class Controller:
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
         mu_p, mu_q, terms = self._loss_terms(xs[None, :], context)
-        log_q_u = self._log_q_u[pref]
+        log_q_u, fallback = self._constrained(self._log_q_u[pref], xs[None, :], context)
+        log_q_u = log_q_u[0]
         loss = terms.loss[0]
         pi = integrated_policy(log_q_u, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
         # The same argmax as ``act`` (which may take the fast path), ties included.
@@ -313,7 +326,7 @@ class Controller:
             log_probs=pi.log_probs, log_Z=float(pi.log_Z), index=-1 if bypassed else index,
             chosen=chosen, barrier=self.barrier(xs, pref, chosen, context),
             u_ref=self.u_ref(pref), preference=pref,
-            bypassed=bypassed,
+            bypassed=bypassed, cbf_fallback=bool(fallback[0]),
         )
 
     def _prefs(
@@ -341,7 +354,33 @@ class Controller:
         _, _, terms = self._loss_terms(xs, context)
         log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
             self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
+        log_q_u, _ = self._constrained(log_q_u, xs, context)
         return integrated_policy(log_q_u, terms.loss).log_probs
+
+    def _constrained(self, log_q_u: FloatArray, xs: FloatArray,
+                     context: EnvContext | None) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """log q(u|x) without the actions that break the CBF constraint (docs/safety.md),
+        (N, M), and the states where none satisfied it (the safest action kept), (N,)."""
+        p = self.params
+        N = xs.shape[0]
+        if p.safety == "soft":
+            return np.broadcast_to(log_q_u, (N, self.M)), np.zeros(N, dtype=bool)
+        env = self.environment_model
+        if isinstance(env, LearnedLaneModel):
+            mu, cov = env.predict(xs, self.actions, context, held=True)
+            var_d = cov[..., 0, 0]
+        else:
+            mu, var_d = env.mean(xs, self.actions), np.full((N, self.M), p.sigma_p**2)
+        d_next = mu[..., 0]  # (N, M)
+        h_now = 1.0 - (xs[:, 0] / p.cbf_d_max) ** 2  # h(x) = 1 - (d / d_max)^2 (Eq. lane_h)
+        if p.cbf_epsilon == 0.0:  # on the predicted mean (Eq. cbf)
+            score = 1.0 - (d_next / p.cbf_d_max) ** 2
+            ok = cbf_satisfied(score, h_now, p.cbf_alpha)
+        else:  # P(h(X') >= (1 - alpha) h(x)) = P(|D'| <= r) >= 1 - eps (Eq. cbf_chance)
+            r = p.cbf_d_max * np.sqrt(1.0 - (1.0 - p.cbf_alpha) * h_now)[:, None]
+            score = gaussian_interval_probability(d_next, np.sqrt(var_d), -r, r)
+            ok = score >= 1.0 - p.cbf_epsilon
+        return constrain_log_prior(log_q_u, ok, score)
 
     def _prior_rows(self, prefs: list[Preference]) -> FloatArray:
         if len(set(prefs)) == 1:
@@ -353,7 +392,8 @@ class Controller:
         """argmax_u pi*(u|x) = argmax_u [log q(u|x) - l~(x, u)]: no normalizer needed."""
         if self._quadratic is None:
             _, _, terms = self._loss_terms(x[None, :], context)
-            return int(np.argmax(self._log_q_u[pref] - terms.loss[0]))
+            log_q_u, _ = self._constrained(self._log_q_u[pref], x[None, :], context)
+            return int(np.argmax(log_q_u[0] - terms.loss[0]))
         d, phi = float(x[0]), float(x[1])
         f = (1.0, d, phi, math.sin(phi), math.cos(phi))
         g = np.array([f[i] * f[j] for i, j in PAIRS])  # the 15 features of quadratic.py

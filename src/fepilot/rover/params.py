@@ -20,6 +20,7 @@ SAMPLERS: tuple[str, ...] = ("argmax", "random", "langevin")
 LANGEVIN_METHODS: tuple[str, ...] = ("mala", "ula")
 LANGEVIN_PICKS: tuple[str, ...] = ("mode", "sample")
 GENERATIVE_STATES: tuple[str, ...] = ("model", "environment")
+SAFETIES: tuple[str, ...] = ("soft", "cbf", "both")
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,12 @@ class RoverParams:
     # regression file, as in the paper) or "environment" (mu_q = the learned mu_p, so that
     # KL(p || q) keeps only its covariance part; docs/learning.md, "The generative model").
     generative_state: str = "model"
+    # Safety (docs/safety.md): "soft" (the paper's barrier term in c(x)), "cbf" (a hard
+    # discrete-time CBF constraint on the actions instead) or "both".
+    safety: str = "soft"
+    cbf_alpha: float = 0.3  # h(x') >= (1 - alpha) h(x), alpha in (0, 1]
+    cbf_d_max: float = 0.105  # m: h(x) = 1 - (d / d_max)^2, the lane's half-width
+    cbf_epsilon: float = 0.0  # 0: on the predicted mean; > 0: P(...) >= 1 - epsilon under p
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -117,6 +124,15 @@ class RoverParams:
             raise ValueError(
                 f"parameter 'expectation' must be one of {EXPECTATIONS}, got {self.expectation!r}"
             )
+        if self.safety not in SAFETIES:
+            raise ValueError(f"parameter 'safety' must be one of {SAFETIES}, got {self.safety!r}")
+        if not 0.0 < self.cbf_alpha <= 1.0:
+            raise ValueError(f"parameter 'cbf_alpha' must be in (0, 1], got {self.cbf_alpha!r}")
+        if not (0.0 < self.cbf_d_max < float("inf")):
+            raise ValueError(f"parameter 'cbf_d_max' must be positive, got {self.cbf_d_max!r}")
+        if not 0.0 <= self.cbf_epsilon < 1.0:
+            raise ValueError(f"parameter 'cbf_epsilon' must be in [0, 1), got "
+                             f"{self.cbf_epsilon!r}")
         if self.generative_state not in GENERATIVE_STATES:
             raise ValueError(f"parameter 'generative_state' must be one of {GENERATIVE_STATES}, "
                              f"got {self.generative_state!r}")
