@@ -1,0 +1,68 @@
+"""Trust by free energy: the running window against a direct sum, and the grid minimizer
+against a continuous numerical minimization of the accumulated free energy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from fepilot.core.trust import WindowedFreeEnergy, free_energies
+
+
+def test_window_sum_equals_a_direct_sum_of_the_last_steps() -> None:
+    rng = np.random.default_rng(0)
+    acc = WindowedFreeEnergy(4, window=7)
+    history = []
+    for _ in range(30):
+        f = rng.normal(size=4)
+        acc.add(f)
+        history.append(f)
+        np.testing.assert_allclose(acc.total, np.sum(history[-7:], axis=0), atol=1e-12)
+    assert acc.count == 7
+    with pytest.raises(ValueError, match="finite"):
+        acc.add([0.0, np.nan, 0.0, 0.0])
+    np.testing.assert_allclose(acc.total, np.sum(history[-7:], axis=0), atol=1e-12)
+
+
+def _log_q(u: np.ndarray, u_ref: float, sigma: float) -> np.ndarray:
+    lq = -0.5 * ((u - u_ref) / sigma) ** 2
+    return lq - np.log(np.exp(lq).sum())
+
+
+def test_grid_minimizer_matches_continuous_minimization() -> None:
+    """A person whose u_ref disagrees with the cost's optimum: the free energy prefers a spread
+    that explains the gap; the grid finds the continuous minimizer to its resolution."""
+    u = np.linspace(-2, 2, 81)
+    rng = np.random.default_rng(1)
+    steps = [(rng.normal(1.0, 0.3), (u - rng.normal(-0.5, 0.2)) ** 2 * 2.0) for _ in range(40)]
+
+    def total(sigma: float) -> float:
+        return float(sum(free_energies(_log_q(u, r, sigma)[None], loss)[0]
+                         for r, loss in steps))
+
+    best = minimize_scalar(lambda s: total(np.exp(s)), bounds=(np.log(0.05), np.log(5.0)),
+                           method="bounded").x
+    grid = np.exp(np.linspace(np.log(0.05), np.log(5.0), 41))
+    acc = WindowedFreeEnergy(len(grid), window=len(steps))
+    for r, loss in steps:
+        acc.add(free_energies(np.stack([_log_q(u, r, s) for s in grid]), loss))
+    step = np.log(grid[1] / grid[0])
+    assert abs(np.log(grid[acc.best()]) - best) <= step  # within one grid step
+    assert grid[acc.best()] > 0.3  # conflict with the cost: a wider spread, less trust
+
+
+def test_agreement_gains_trust_and_conflict_loses_it() -> None:
+    u = np.linspace(-2, 2, 81)
+    grid = np.exp(np.linspace(np.log(0.05), np.log(5.0), 41))
+    rng = np.random.default_rng(2)
+    best = {}
+    for name, gap in (("agrees", 0.0), ("conflicts", 1.5)):
+        acc = WindowedFreeEnergy(len(grid), window=30)
+        for _ in range(30):
+            opt = rng.normal(0.0, 0.2)  # where the agent's cost wants the action
+            loss = (u - opt) ** 2 * 2.0
+            r = opt + gap + rng.normal(0.0, 0.05)
+            acc.add(free_energies(np.stack([_log_q(u, r, s) for s in grid]), loss))
+        best[name] = grid[acc.best()]
+    assert best["agrees"] < best["conflicts"]
