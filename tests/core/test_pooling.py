@@ -29,35 +29,29 @@ def _brute_force(objective, M: int) -> np.ndarray:
     return z - np.log(np.exp(z).sum())
 
 
+def _reverse_kl(log_q: np.ndarray, log_qi: np.ndarray, wn: np.ndarray) -> float:
+    """sum_i w_i KL(q || q_i), minimized by geometric pooling."""
+    q = np.exp(log_q)
+    return float(sum(w * np.sum(q * (log_q - lqi)) for w, lqi in zip(wn, log_qi, strict=True)))
+
+
+def _forward_kl(log_q: np.ndarray, log_qi: np.ndarray, wn: np.ndarray) -> float:
+    """sum_i w_i KL(q_i || q), minimized by arithmetic pooling."""
+    return float(sum(w * np.sum(np.exp(lqi) * (lqi - log_q))
+                     for w, lqi in zip(wn, log_qi, strict=True)))
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_geometric_pool_minimizes_the_weighted_reverse_kl(seed: int) -> None:
+@pytest.mark.parametrize(("rule", "objective"), [(pool_geometric, _reverse_kl),
+                                                 (pool_arithmetic, _forward_kl)])
+def test_each_pool_minimizes_its_weighted_kl(seed: int, rule, objective) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(seed)
     K, M = 3, 6
     log_qi = _random_log_q(rng, K, M)
     w = rng.uniform(0.1, 1.0, K)
     wn = w / w.sum()
-
-    def objective(log_q: np.ndarray) -> float:  # sum_i w_i KL(q || q_i)
-        q = np.exp(log_q)
-        return float(sum(wn[i] * np.sum(q * (log_q - log_qi[i])) for i in range(K)))
-
-    np.testing.assert_allclose(pool_geometric(log_qi, w), _brute_force(objective, M), atol=1e-5)
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_arithmetic_pool_minimizes_the_weighted_forward_kl(seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    K, M = 3, 6
-    log_qi = _random_log_q(rng, K, M)
-    w = rng.uniform(0.1, 1.0, K)
-    wn = w / w.sum()
-
-    def objective(log_q: np.ndarray) -> float:  # sum_i w_i KL(q_i || q)
-        return float(sum(wn[i] * np.sum(np.exp(log_qi[i]) * (log_qi[i] - log_q))
-                         for i in range(K)))
-
-    np.testing.assert_allclose(pool_arithmetic(log_qi, w), _brute_force(objective, M),
-                               atol=1e-5)
+    best = _brute_force(lambda lq: objective(lq, log_qi, wn), M)
+    np.testing.assert_allclose(rule(log_qi, w), best, atol=1e-5)
 
 
 def test_pools_are_normalized_batched_and_keep_exclusions() -> None:
