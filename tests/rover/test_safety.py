@@ -47,7 +47,7 @@ def test_chance_constraint_holds_under_monte_carlo() -> None:
     x = np.array([0.07, 0.3])
     pol = ctrl.policy(x, "L")
     rng = np.random.default_rng(2)
-    d_next = _next_d(x, ctrl.actions, p.dt)[:, None] + p.sigma_p * rng.standard_normal(
+    d_next = _next_d(x, ctrl.actions, p.dt)[:, None] + p.cbf_sigma_d * rng.standard_normal(
         (ctrl.M, 100_000))
     c = (1 - p.cbf_alpha) * (1 - (x[0] / p.cbf_d_max) ** 2)
     prob = np.mean(1 - (d_next / p.cbf_d_max) ** 2 >= c, axis=1)

@@ -16,12 +16,13 @@ def register(subparsers: Any) -> None:
         description="Run the paper's straight-lane or full-lap experiment on the simulated "
         "Duckietown testbed; writes log.csv, metrics.json, config.toml and PNG figures.",
     )
-    p.add_argument("kind", choices=("straight", "lap", "samplers", "adapt"),
+    p.add_argument("kind", choices=("straight", "lap", "samplers", "adapt", "safety"),
                    help="which experiment: the straight lane, the full lap, the lap driven "
                    "by each sampler (argmax, grid random, Langevin mode / sample) side by side, "
                    "or adapt: the lap on a robot unlike the unicycle (speed gain 0.7, turn gain "
                    "0.45, delay, lags, trim) with the fixed, the learned and the learned + "
-                   "exploring environment model")
+                   "exploring environment model, or safety: a pushing operator against the "
+                   "soft barrier, the hard CBF constraint and both (docs/safety.md)")
     p.add_argument("--out", default=None, help="output directory (default: runs/<kind>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
     p.add_argument("--preset", default=None,
@@ -91,6 +92,15 @@ def run(args: argparse.Namespace) -> int:
         if value is not None}
     if args.kind == "adapt":
         return _adapt(args, vehicle)
+    if args.kind == "safety":
+        from fepilot.experiments.safety import SafetySpec, run_safety
+
+        n = 20 if args.runs is None else args.runs
+        safety = SafetySpec(seeds=tuple(range(args.seed, args.seed + n)),
+                            duration=60.0 if args.duration is None else args.duration,
+                            delay=0.1 if args.delay is None else args.delay)
+        print(run_safety(safety, args.out or "runs/safety", progress=not args.quiet)["text"])
+        return 0
     runs = 1 if args.runs is None else args.runs
     if args.kind == "samplers":
         from fepilot.experiments.sampler_compare import write_comparison

@@ -274,3 +274,24 @@ def random_conflicting_schedule(rng: np.random.Generator, duration: float,
     """
     return random_schedule(rng, duration, ("F", "L", "R"), (0.3, 0.35, 0.35),
                            mean_hold=mean_hold, name="random-conflicting")
+
+
+def pushing_schedule(rng: np.random.Generator, duration: float,
+                     burst: tuple[float, float] = (0.4, 0.8),
+                     hold: tuple[float, float] = (1.5, 3.5)) -> Schedule:
+    """An adversarial operator who pushes the rover towards the lane edges: short Left or Right
+    bursts (``burst`` s, uniform) each followed by Forward (``hold`` s), the side drawn per
+    burst."""
+    if not (duration > 0 and 0 < burst[0] <= burst[1] and 0 < hold[0] <= hold[1]):
+        raise ValueError("pushing_schedule needs duration > 0 and positive (low, high) ranges")
+    times: list[float] = []
+    prefs: list[Preference] = []
+    t = 0.0
+    while t < duration:
+        times.append(round(t, 6))
+        prefs.append(Preference.LEFT if rng.random() < 0.5 else Preference.RIGHT)
+        t += float(rng.uniform(*burst))
+        times.append(round(t, 6))
+        prefs.append(Preference.FORWARD)
+        t += float(rng.uniform(*hold))
+    return Schedule(tuple(times), tuple(prefs), name="pushing", duration=float(duration))

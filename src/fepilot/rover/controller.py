@@ -370,7 +370,7 @@ class Controller:
             mu, cov = env.predict(xs, self.actions, context, held=True)
             var_d = cov[..., 0, 0]
         else:
-            mu, var_d = env.mean(xs, self.actions), np.full((N, self.M), p.sigma_p**2)
+            mu, var_d = env.mean(xs, self.actions), np.full((N, self.M), p.cbf_sigma_d**2)
         d_next = mu[..., 0]  # (N, M)
         h_now = 1.0 - (xs[:, 0] / p.cbf_d_max) ** 2  # h(x) = 1 - (d / d_max)^2 (Eq. lane_h)
         if p.cbf_epsilon == 0.0:  # on the predicted mean (Eq. cbf)

@@ -86,6 +86,9 @@ class RoverParams:
     cbf_alpha: float = 0.3  # h(x') >= (1 - alpha) h(x), alpha in (0, 1]
     cbf_d_max: float = 0.105  # m: h(x) = 1 - (d / d_max)^2, the lane's half-width
     cbf_epsilon: float = 0.0  # 0: on the predicted mean; > 0: P(...) >= 1 - epsilon under p
+    # m: the std of d' the chance constraint uses with the fixed unicycle (the paper's sigma_p
+    # is a tuning constant as wide as the half-lane); a learned model brings its own
+    cbf_sigma_d: float = 0.02
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -130,6 +133,8 @@ class RoverParams:
             raise ValueError(f"parameter 'cbf_alpha' must be in (0, 1], got {self.cbf_alpha!r}")
         if not (0.0 < self.cbf_d_max < float("inf")):
             raise ValueError(f"parameter 'cbf_d_max' must be positive, got {self.cbf_d_max!r}")
+        if not (0.0 < self.cbf_sigma_d < float("inf")):
+            raise ValueError(f"parameter 'cbf_sigma_d' must be positive, got {self.cbf_sigma_d!r}")
         if not 0.0 <= self.cbf_epsilon < 1.0:
             raise ValueError(f"parameter 'cbf_epsilon' must be in [0, 1), got "
                              f"{self.cbf_epsilon!r}")
