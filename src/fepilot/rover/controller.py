@@ -37,6 +37,7 @@ from fepilot.rover.cost import LaneCost
 from fepilot.rover.env_model import EnvContext, LearnedLaneModel
 from fepilot.rover.grid import DiffDriveLimits, action_grid
 from fepilot.rover.kinematics import UnicycleLaneModel
+from fepilot.rover.lookahead import CostToGo
 from fepilot.rover.model import LinearStateModel
 from fepilot.rover.params import RoverParams, load_preset
 from fepilot.rover.preference_model import TruncatedGaussianPreference
@@ -216,6 +217,10 @@ class Controller:
         self.generative_model = (
             model if model is not None else LinearStateModel.load(p.model or None, p.dt, p.sigma_q)
         )
+        if p.horizon > 1 and (p.sampler == "langevin" or isinstance(environment_model,
+                                                                    LearnedLaneModel)):
+            raise ValueError("horizon > 1 works with the fixed environment model and the grid "
+                             "samplers (argmax, random)")
         if p.safety != "soft" and p.sampler == "langevin":
             raise ValueError("safety = 'cbf' or 'both' constrains the action grid: use sampler "
                              "'argmax' or 'random'")
@@ -245,11 +250,13 @@ class Controller:
             QuadraticLoss(self.actions, p.dt, self.generative_model, self.cost, p.sigma_p,
                           p.sigma_q)
             if p.expectation == "mean" and not self.learnable and p.safety == "soft"
-            else None
+            and p.horizon == 1 else None
         )
         self._prior_logits = {  # log q(u|x) - c_u(u), the state-independent part of the logits
             pref: lq - self.action_cost_values for pref, lq in self._log_q_u.items()
         }
+        # H > 1: the cost-to-go on a grid, V_{H-1} per preference, cached (docs/horizon.md)
+        self._lookahead = CostToGo(self, p.horizon, p.horizon_grid) if p.horizon > 1 else None
 
     @classmethod
     def from_preset(cls, name: str, seed: int | None = None, **overrides: Any) -> Controller:
@@ -309,6 +316,9 @@ class Controller:
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
         mu_p, mu_q, terms = self._loss_terms(xs[None, :], context)
+        if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
+            terms = dataclasses.replace(terms, expected_cost=terms.expected_cost
+                                        + self._lookahead.expected(xs[None, :], pref))
         log_q_u, fallback = self._constrained(self._log_q_u[pref], xs[None, :], context)
         log_q_u = log_q_u[0]
         loss = terms.loss[0]
@@ -355,7 +365,14 @@ class Controller:
         log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
             self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
         log_q_u, _ = self._constrained(log_q_u, xs, context)
-        return integrated_policy(log_q_u, terms.loss).log_probs
+        loss = terms.loss
+        if self._lookahead is not None:  # + E_p[V_{H-1}(X')], per preference (Eq. backward)
+            ahead = np.zeros_like(loss)
+            for pref in set(prefs):  # a loop over the (at most five) preferences
+                rows = np.array([q is pref for q in prefs])
+                ahead[rows] = self._lookahead.expected(xs[rows], pref)
+            loss = loss + ahead
+        return integrated_policy(log_q_u, loss).log_probs
 
     def _constrained(self, log_q_u: FloatArray, xs: FloatArray,
                      context: EnvContext | None) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -393,7 +410,10 @@ class Controller:
         if self._quadratic is None:
             _, _, terms = self._loss_terms(x[None, :], context)
             log_q_u, _ = self._constrained(self._log_q_u[pref], x[None, :], context)
-            return int(np.argmax(log_q_u[0] - terms.loss[0]))
+            loss = terms.loss[0]
+            if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
+                loss = loss + self._lookahead.expected(x[None, :], pref)[0]
+            return int(np.argmax(log_q_u[0] - loss))
         d, phi = float(x[0]), float(x[1])
         f = (1.0, d, phi, math.sin(phi), math.cos(phi))
         g = np.array([f[i] * f[j] for i, j in PAIRS])  # the 15 features of quadratic.py

@@ -89,6 +89,10 @@ class RoverParams:
     # m: the std of d' the chance constraint uses with the fixed unicycle (the paper's sigma_p
     # is a tuning constant as wide as the half-lane); a learned model brings its own
     cbf_sigma_d: float = 0.02
+    # Look-ahead (docs/horizon.md): H = 1 is the paper's one-step policy; H > 1 adds the
+    # cost-to-go of a backward recursion on a horizon_grid x horizon_grid (d, phi) grid.
+    horizon: int = 1
+    horizon_grid: int = 41
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -127,6 +131,9 @@ class RoverParams:
             raise ValueError(
                 f"parameter 'expectation' must be one of {EXPECTATIONS}, got {self.expectation!r}"
             )
+        if self.horizon < 1 or self.horizon_grid < 2:
+            raise ValueError(f"parameter 'horizon' must be >= 1 and 'horizon_grid' >= 2, got "
+                             f"{self.horizon!r}, {self.horizon_grid!r}")
         if self.safety not in SAFETIES:
             raise ValueError(f"parameter 'safety' must be one of {SAFETIES}, got {self.safety!r}")
         if not 0.0 < self.cbf_alpha <= 1.0:
