@@ -28,15 +28,17 @@ def add_learning_arguments(p: argparse.ArgumentParser) -> None:
 
 def learning_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The rover parameters the learning options set (``explore``, ``generative_state``)."""
-    learnable = args.learn == "online" or args.env_model is not None
+    from fepilot.drive.loop import LEARNED_GENERATIVE_STATE, learnable
+
+    can_learn = learnable(args.learn, args.env_model)
     out: dict[str, Any] = {}
     if args.explore is not None:
         if not (math.isfinite(args.explore) and args.explore >= 0):
             raise ValueError(f"--explore must be a finite number >= 0, got {args.explore}")
         out["explore"] = float(args.explore)
-    if not learnable and (args.explore is not None or args.generative_state is not None):
+    if not can_learn and (args.explore is not None or args.generative_state is not None):
         raise ValueError("--explore and --generative-state need a learnable environment "
                          "model: add --learn online or --env-model FILE")
-    if learnable:
-        out["generative_state"] = args.generative_state or "environment"
+    if can_learn:
+        out["generative_state"] = args.generative_state or LEARNED_GENERATIVE_STATE
     return out

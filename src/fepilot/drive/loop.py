@@ -54,8 +54,18 @@ from fepilot.rover.env_model import (
 )
 from fepilot.rover.preferences import Preference
 
-__all__ = ["STEP_COLUMNS", "DriveLoop", "PreferenceSource", "ScheduledPreferences", "Step",
-           "environment_model", "log_columns", "theta_of"]
+__all__ = [
+    "LEARNED_GENERATIVE_STATE",
+    "STEP_COLUMNS",
+    "DriveLoop",
+    "PreferenceSource",
+    "ScheduledPreferences",
+    "Step",
+    "environment_model",
+    "learnable",
+    "log_columns",
+    "theta_of",
+]
 
 _log = logging.getLogger("fepilot.drive")
 
@@ -77,6 +87,15 @@ def environment_model(dt: float, learn: str = "off",
     if learn == "online":
         return LearnedLaneModel(LearnedLaneModelConfig(dt=dt))
     return None
+
+
+def learnable(learn: str, path: str | Path | None) -> bool:
+    """Whether a run with these options has a learnable environment model."""
+    return learn == "online" or (path is not None and str(path) != "")
+
+
+#: A learned p brings q's state model along unless asked otherwise (docs/learning.md).
+LEARNED_GENERATIVE_STATE = "environment"
 
 
 def theta_of(model: object) -> dict[str, float]:
@@ -355,7 +374,8 @@ class DriveLoop:
             try:
                 x = np.array(pose)
                 v, omega, policy = self._decide(x, pref, ctx)
-                barrier = self.controller.barrier(x, pref, (v, omega), context=ctx)
+                barrier = (policy.barrier if policy is not None and (v, omega) == policy.chosen
+                           else self.controller.barrier(x, pref, (v, omega), context=ctx))
             except ValueError:
                 v = omega = 0.0
                 reason = "invalid"

@@ -33,7 +33,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fepilot.drive.config import DriveConfig, SafeReaction
-from fepilot.drive.loop import DriveLoop, Step, environment_model, log_columns
+from fepilot.drive.loop import (
+    LEARNED_GENERATIVE_STATE,
+    DriveLoop,
+    Step,
+    environment_model,
+    learnable,
+    log_columns,
+)
 from fepilot.drive.simulated import SimulatedRobot
 from fepilot.experiments.metrics import compute_metrics
 from fepilot.experiments.runner import RunResult, Testbed
@@ -90,9 +97,9 @@ class LiveSystem:
                  testbed: Testbed | None = None, render: RenderFn | None = None) -> None:
         self.config = config
         if controller is None:  # a learned p brings q's state model along (docs/learning.md)
-            learnable = config.learn == "online" or config.env_model is not None
-            params = load_preset(config.preset,
-                                 **({"generative_state": "environment"} if learnable else {}))
+            params = load_preset(config.preset, **(
+                {"generative_state": LEARNED_GENERATIVE_STATE}
+                if learnable(config.learn, config.env_model) else {}))
             controller = Controller(params, seed=config.seed, environment_model=environment_model(
                 params.dt, config.learn, config.env_model))
         self.controller = controller

@@ -319,7 +319,7 @@ class Controller:
         if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
             terms = dataclasses.replace(terms, expected_cost=terms.expected_cost
                                         + self._lookahead.expected(xs[None, :], pref))
-        log_q_u, fallback = self._constrained(self._log_q_u[pref], xs[None, :], context)
+        log_q_u, fallback = self._constrained(self._log_q_u[pref], xs[None, :], context, mu_p)
         log_q_u = log_q_u[0]
         loss = terms.loss[0]
         pi = integrated_policy(log_q_u, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
@@ -361,10 +361,10 @@ class Controller:
         if self._quadratic is not None:  # exact fast path: one matrix product for all states
             prior = self._prior_rows(prefs)
             return integrated_policy(prior, self._quadratic.loss(state_features(xs))).log_probs
-        _, _, terms = self._loss_terms(xs, context)
+        mu_p, _, terms = self._loss_terms(xs, context)
         log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
             self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
-        log_q_u, _ = self._constrained(log_q_u, xs, context)
+        log_q_u, _ = self._constrained(log_q_u, xs, context, mu_p)
         loss = terms.loss
         if self._lookahead is not None:  # + E_p[V_{H-1}(X')], per preference (Eq. backward)
             ahead = np.zeros_like(loss)
@@ -374,20 +374,27 @@ class Controller:
             loss = loss + ahead
         return integrated_policy(log_q_u, loss).log_probs
 
-    def _constrained(self, log_q_u: FloatArray, xs: FloatArray,
-                     context: EnvContext | None) -> tuple[FloatArray, NDArray[np.bool_]]:
+    def _constrained(self, log_q_u: FloatArray, xs: FloatArray, context: EnvContext | None,
+                     mu_p: FloatArray | None = None) -> tuple[FloatArray, NDArray[np.bool_]]:
         """log q(u|x) without the actions that break the CBF constraint (docs/safety.md),
-        (N, M), and the states where none satisfied it (the safest action kept), (N,)."""
+        (N, M), and the states where none satisfied it (the safest action kept), (N,).
+
+        ``mu_p`` (N, M, 2), the policy's next-state means when already computed, spares their
+        recomputation where the constraint needs no covariance from the model.
+        """
         p = self.params
         N = xs.shape[0]
         if p.safety == "soft":
             return np.broadcast_to(log_q_u, (N, self.M)), np.zeros(N, dtype=bool)
         env = self.environment_model
-        if isinstance(env, LearnedLaneModel):
+        if isinstance(env, LearnedLaneModel) and p.cbf_epsilon > 0:
             mu, cov = env.predict(xs, self.actions, context, held=True)
             var_d = cov[..., 0, 0]
-        else:
-            mu, var_d = env.mean(xs, self.actions), np.full((N, self.M), p.cbf_sigma_d**2)
+        else:  # the mean of p (held, for a learned model), as the policy's mu_p
+            if mu_p is None:
+                mu_p = (env.mean(xs, self.actions, context, held=True)
+                        if isinstance(env, LearnedLaneModel) else env.mean(xs, self.actions))
+            mu, var_d = mu_p, np.full((N, self.M), p.cbf_sigma_d**2)
         d_next = mu[..., 0]  # (N, M)
         h_now = 1.0 - (xs[:, 0] / p.cbf_d_max) ** 2  # h(x) = 1 - (d / d_max)^2 (Eq. lane_h)
         if p.cbf_epsilon == 0.0:  # on the predicted mean (Eq. cbf)
@@ -408,8 +415,8 @@ class Controller:
                       context: EnvContext | None = None) -> int:
         """argmax_u pi*(u|x) = argmax_u [log q(u|x) - l~(x, u)]: no normalizer needed."""
         if self._quadratic is None:
-            _, _, terms = self._loss_terms(x[None, :], context)
-            log_q_u, _ = self._constrained(self._log_q_u[pref], x[None, :], context)
+            mu_p, _, terms = self._loss_terms(x[None, :], context)
+            log_q_u, _ = self._constrained(self._log_q_u[pref], x[None, :], context, mu_p)
             loss = terms.loss[0]
             if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
                 loss = loss + self._lookahead.expected(x[None, :], pref)[0]
