@@ -42,3 +42,20 @@ def learning_overrides(args: argparse.Namespace) -> dict[str, Any]:
     if can_learn:
         out["generative_state"] = args.generative_state or LEARNED_GENERATIVE_STATE
     return out
+
+
+def add_operator_arguments(p: argparse.ArgumentParser) -> None:
+    """``--operators``, ``--pooling`` and ``--trust`` (docs/pooling.md, docs/trust.md)."""
+    p.add_argument("--operators", choices=("single", "shared"), default="single",
+                   help="one driver at a time (single, the default: the first to send drives) or "
+                   "everyone pooled in the generative model (shared); a Stop from anyone stops")
+    p.add_argument("--pooling", choices=("geometric", "arithmetic"), default=None,
+                   help="how the operators' q_i(u|x) combine (default: the preset's, geometric)")
+    p.add_argument("--trust", choices=("fixed", "learned"), default=None,
+                   help="each operator's sigma_v, sigma_omega and weight: the preset's (fixed, "
+                   "the default) or learned by free energy over a sliding window (learned)")
+
+
+def operator_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The rover parameters the operator options set (``pooling``, ``trust``)."""
+    return {k: getattr(args, k) for k in ("pooling", "trust") if getattr(args, k) is not None}

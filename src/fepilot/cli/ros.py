@@ -6,7 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from fepilot.cli.learning import add_learning_arguments, learning_overrides
+from fepilot.cli.learning import (
+    add_learning_arguments,
+    add_operator_arguments,
+    learning_overrides,
+    operator_overrides,
+)
 from fepilot.ros.calibration import CALIBRATION_ENV, DEFAULT_CALIBRATION_DIR
 from fepilot.rover.params import preset_names
 
@@ -50,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
     p.add_argument("--safe-mode", choices=["stop", "agent"], default="stop",
                    help="without a gesture driver: stop (default) or let the agent follow the "
                    "lane on its own")
+    add_operator_arguments(p)
     p.add_argument("--gesture-topic", default="/gesture_command", metavar="TOPIC",
                    help="std_msgs/String topic of the gestures (default /gesture_command)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -81,14 +87,16 @@ def run(args: argparse.Namespace) -> int:
 
     config = NodeConfig(robot=args.robot, pose_timeout_s=args.pose_timeout,
                         gesture_timeout_s=args.gesture_timeout, safe_mode=args.safe_mode,
-                        gesture_topic=args.gesture_topic, perception=args.perception)
+                        gesture_topic=args.gesture_topic, perception=args.perception,
+                        operators=args.operators)
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if args.perception != "vision" and (args.calibration is not None or args.debug_image):
         raise ValueError("--calibration and --debug-image apply only to --perception vision")
     if args.learn == "online" and args.out is None:
         raise ValueError("--learn online needs --out DIR (where env_model.npz is saved)")
-    params = load_preset(args.preset, **{**learning_overrides(args), **parse_overrides(args.set)})
+    params = load_preset(args.preset, **{**learning_overrides(args), **operator_overrides(args),
+                                         **parse_overrides(args.set)})
     controller = Controller(params, seed=args.seed, environment_model=environment_model(
         params.dt, args.learn, args.env_model))
     options = NodeOptions(link_host=args.link_host, link_port=args.link_port,

@@ -13,7 +13,12 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from fepilot.cli.learning import add_learning_arguments, learning_overrides
+from fepilot.cli.learning import (
+    add_learning_arguments,
+    add_operator_arguments,
+    learning_overrides,
+    operator_overrides,
+)
 
 
 def register(subparsers: Any) -> None:
@@ -33,6 +38,8 @@ def register(subparsers: Any) -> None:
                    "(default: a fresh folder under ./runs/)")
     p.add_argument("--preset", default="full_lap",
                    help="controller preset name or TOML file (default: full_lap)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a rover parameter of the preset (repeatable)")
     p.add_argument("--track", choices=("loop", "straight"), default="loop",
                    help="the paper's loop (default) or a straight road")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
@@ -53,6 +60,7 @@ def register(subparsers: Any) -> None:
                    help="driver silence before the safe mode applies (default 1 s)")
     p.add_argument("--safe-mode", choices=("stop", "agent"), default="stop",
                    help="without a driver: stop (default) or let the agent follow the lane")
+    add_operator_arguments(p)
     p.add_argument("--fps", type=float, default=20.0, help="camera stream rate (default 20)")
     p.add_argument("--no-console", action="store_true", help="run without the web console")
     p.add_argument("--perception", choices=("truth", "vision"), default="truth",
@@ -102,16 +110,19 @@ def run(args: argparse.Namespace) -> int:
         link_token=args.link_token, timeout_s=args.timeout, safe_mode=args.safe_mode,
         ideal=args.ideal, mcap=args.mcap, perception=args.perception,
         on_unknown=args.on_unknown, learn=args.learn, env_model=args.env_model,
+        operators=args.operators,
     )
     token = args.token
     if not args.no_console and token is None and not is_loopback(args.http_host):
         token = secrets.token_urlsafe(12)
     sys.setswitchinterval(0.001)  # let the control thread take the GIL back promptly
     from fepilot import Controller
+    from fepilot.cli.policy import parse_overrides
     from fepilot.drive.loop import environment_model
     from fepilot.rover.params import load_preset
 
-    overrides = learning_overrides(args)
+    overrides = {**learning_overrides(args), **operator_overrides(args),
+                 **parse_overrides(args.overrides)}
     if args.sampler is not None:
         overrides["sampler"] = args.sampler
     params = load_preset(args.preset, **overrides)

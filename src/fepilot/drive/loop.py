@@ -17,6 +17,10 @@ live here, once:
   :class:`~fepilot.link.inbox.PreferenceInbox` fed by gestures, the link or the console, or a
   scripted :class:`~fepilot.human.scripted.Schedule`); an unknown gesture string is Stop, as in
   the authors' node; Stop bypasses the policy;
+- several operators at once (a shared inbox, :class:`ScheduledTeam`) are pooled into one
+  q(u|x) with their trust (:class:`~fepilot.drive.team.Team`, docs/pooling.md, docs/trust.md);
+  a Stop from any of them stops the robot (a veto, logged with who); with ``trust =
+  "learned"`` even a single operator's spreads are learned;
 - a controller failure or a non-finite command becomes (0, 0);
 - shutdown yields ``shutdown_stops`` zero commands.
 
@@ -28,6 +32,7 @@ current parameters (``theta_*``).
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import threading
@@ -42,6 +47,7 @@ from numpy.typing import NDArray
 
 from fepilot.core.sampling import sample_index
 from fepilot.drive.config import DriveConfig
+from fepilot.drive.team import OperatorState, Team
 from fepilot.human.scripted import Schedule
 from fepilot.recording.csvlog import RunLog
 from fepilot.recording.mcap import McapLog
@@ -60,6 +66,7 @@ __all__ = [
     "DriveLoop",
     "PreferenceSource",
     "ScheduledPreferences",
+    "ScheduledTeam",
     "Step",
     "environment_model",
     "learnable",
@@ -70,7 +77,8 @@ __all__ = [
 _log = logging.getLogger("fepilot.drive")
 
 #: Columns every loop's log.csv has beyond the authors' and ours (RunLog.COLUMNS).
-STEP_COLUMNS: tuple[str, ...] = ("pose_age_s", "known", "reason", "pred_d", "pred_phi")
+STEP_COLUMNS: tuple[str, ...] = ("pose_age_s", "known", "reason", "pred_d", "pred_phi",
+                                  "operators", "veto")
 _ZERO_REASONS = ("no_pose", "stale_pose", "unknown_pose")
 
 
@@ -122,12 +130,45 @@ class ScheduledPreferences:
     """A scripted operator's :class:`~fepilot.human.scripted.Schedule` as a preference source
     (``now`` is simulated time, s)."""
 
-    def __init__(self, schedule: Schedule) -> None:
+    def __init__(self, schedule: Schedule, name: str = "operator") -> None:
         self.schedule = schedule
+        self.name = name
 
     def current(self, now: float | None = None) -> Preference:
         """The scheduled preference at ``now`` (0 when omitted)."""
         return self.schedule.at(0.0 if now is None else float(now))
+
+    def operators(self, now: float | None = None) -> dict[str, Preference]:
+        """The one scripted operator and their preference at ``now``."""
+        return {self.name: self.current(now)}
+
+
+class ScheduledTeam:
+    """Several scripted operators, each with a schedule, all present at once (a shared
+    generative model, docs/pooling.md).
+
+    Parameters
+    ----------
+    schedules : mapping of str to Schedule
+        Operator name -> their schedule.
+    """
+
+    def __init__(self, schedules: Mapping[str, Schedule]) -> None:
+        if not schedules:
+            raise ValueError("ScheduledTeam needs at least one schedule")
+        self.schedules = dict(schedules)
+
+    def operators(self, now: float | None = None) -> dict[str, Preference]:
+        """Every operator's scheduled preference at ``now`` (0 when omitted)."""
+        t = 0.0 if now is None else float(now)
+        return {name: s.at(t) for name, s in self.schedules.items()}
+
+    def current(self, now: float | None = None) -> Preference:
+        """Stop if anyone asks for it, else the first operator's (by name) preference."""
+        ops = self.operators(now)
+        if Preference.STOP in ops.values():
+            return Preference.STOP
+        return ops[min(ops)]
 
 
 @dataclass(frozen=True)
@@ -161,7 +202,13 @@ class Step:
     context : EnvContext or None
         The environment model's context of the step (previous commands, road curvature).
     policy : RoverPolicy or None
-        pi*(u|x) with its terms (with ``DriveConfig.policy``).
+        pi*(u|x) with its terms (with ``DriveConfig.policy``, and always with several
+        operators or learned trust).
+    operators : tuple of OperatorState
+        The operators present with their trust (empty when nobody is, or one operator with
+        fixed trust).
+    veto : tuple of str
+        Who asked for Stop (the robot stops if anyone does).
     """
 
     t: float
@@ -178,6 +225,8 @@ class Step:
     pred: tuple[float, float] | None = None
     learned: bool = False
     context: EnvContext | None = field(default=None, repr=False)
+    operators: tuple[OperatorState, ...] = ()
+    veto: tuple[str, ...] = ()
 
     @property
     def moving(self) -> bool:
@@ -264,6 +313,15 @@ class DriveLoop:
         if self.config.learn == "online" and self.learner is None:
             raise ValueError("learn = 'online' needs a learnable environment model "
                              "(Controller(..., environment_model=LearnedLaneModel(...)))")
+        p = controller.params
+        if ((p.trust == "learned" or getattr(self.preferences, "shared", False)
+             or isinstance(self.preferences, ScheduledTeam))
+                and (p.sampler == "langevin" or p.horizon > 1)):
+            raise ValueError("several operators or learned trust pool q(u|x) on the action grid: "
+                             "use sampler 'argmax' or 'random' and horizon = 1")
+        #: The operators' trust and their pooled q(u|x) (docs/pooling.md, docs/trust.md).
+        self.team = Team(controller)
+        self._last_veto: tuple[str, ...] = ()
 
     # -- inputs --------------------------------------------------------------------------
     def _now(self, now: float | None) -> float:
@@ -344,7 +402,7 @@ class DriveLoop:
         ``truth`` and ``jpeg`` go to the MCAP log with the step.
         """
         t = self._now(now)
-        pref = self.preferences.current(t)
+        pref, ops, veto = self._preference(t)
         with self._lock:
             pose, t_pose, unknown, fresh = self._pose, self._t_pose, self._unknown, self._fresh
             kappa = self._kappa
@@ -355,6 +413,13 @@ class DriveLoop:
         ctx = (EnvContext(u_hist=self._u_hist, kappa=kappa) if self.controller.learnable
                else None)
         learned = False
+        states: tuple[OperatorState, ...] = ()
+        log_q: NDArray[np.float64] | None = None
+        if self._pools(ops):  # several operators, or learned trust (docs/pooling.md)
+            states, pooled_q = self.team.pooled(ops)
+            if pref is not Preference.STOP:
+                log_q = pooled_q
+                pref = max(states, key=lambda o: o.weight).preference  # u_ref, barrier flag
         if self.learner is not None and pose is not None and fresh:
             learned = self._learn(np.array(pose), t)
         policy: RoverPolicy | None = None
@@ -373,7 +438,9 @@ class DriveLoop:
                 "stop" if pref is Preference.STOP else "control")
             try:
                 x = np.array(pose)
-                v, omega, policy = self._decide(x, pref, ctx)
+                v, omega, policy = self._decide(x, pref, ctx, log_q)
+                if log_q is not None and policy is not None and reason == "control":
+                    self.team.observe(ops, policy.loss)  # trust by free energy (docs/trust.md)
                 barrier = (policy.barrier if policy is not None and (v, omega) == policy.chosen
                            else self.controller.barrier(x, pref, (v, omega), context=ctx))
             except ValueError:
@@ -397,25 +464,51 @@ class DriveLoop:
             self._last = None
         self._u_hist = np.vstack([u[None, :], self._u_hist[:-1]])
         result = Step(t - self._t0, k, float(v), float(omega), pref, bool(barrier), reason,
-                      used, age, policy, pose, pred, learned, ctx)
+                      used, age, policy, pose, pred, learned, ctx, states, veto)
         self._record(t, result, csv_extra, truth, jpeg)
         return result
 
-    def _decide(self, x: NDArray[np.float64], pref: Preference,
-                ctx: EnvContext | None) -> tuple[float, float, RoverPolicy | None]:
-        """The command for pose x, and the policy when the config asks for it."""
+    def _preference(self, t: float) -> tuple[Preference, dict[str, Preference],
+                                             tuple[str, ...]]:
+        """The preference in force, the operators present (none-preferences left out) and who
+        vetoed with a Stop."""
+        fn = getattr(self.preferences, "operators", None)
+        if fn is None:
+            return self.preferences.current(t), {}, ()
+        heard: dict[str, Preference] = fn(t)
+        if not heard:  # nobody active: the source's safe mode
+            return self.preferences.current(t), {}, ()
+        veto = tuple(sorted(n for n, pr in heard.items() if pr is Preference.STOP))
+        ops: dict[str, Preference] = {n: pr for n, pr in heard.items()
+                                      if pr is not Preference.NONE}
+        if veto:
+            return Preference.STOP, ops, veto
+        if not ops:  # everyone present says "none": the agent's own task
+            return Preference.NONE, ops, ()
+        return (next(iter(ops.values())) if len(ops) == 1 else Preference.NONE), ops, ()
+
+    def _pools(self, ops: Mapping[str, Preference]) -> bool:
+        """Whether the operators' q(u|x) goes through the team (several, or learned trust)."""
+        return len(ops) > 1 or (self.team.learned and len(ops) == 1)
+
+    def _decide(self, x: NDArray[np.float64], pref: Preference, ctx: EnvContext | None,
+                log_q: NDArray[np.float64] | None = None
+                ) -> tuple[float, float, RoverPolicy | None]:
+        """The command for pose x, and the policy when the config asks for it (always with a
+        pooled ``log_q``)."""
         ctrl = self.controller
-        if not self.config.policy:
+        if not self.config.policy and log_q is None:
             v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx)
             return v, omega, None
-        pol = ctrl.policy(x, pref, context=ctx)  # pi*(u|x) (Eq. optimal_integrated_policy)
+        # pi*(u|x) (Eq. optimal_integrated_policy), with the pooled q(u|x) when given
+        pol = ctrl.policy(x, pref, context=ctx, log_q_u=log_q)
         v, omega = pol.chosen
         if pol.bypassed:
             return v, omega, pol
         if ctrl.params.sampler == "random":  # u ~ pi*(u|x), the same draw as ``act``
             i = int(sample_index(pol.log_probs, self.rng))
             v, omega = float(pol.actions[i, 0]), float(pol.actions[i, 1])
-        elif ctrl.params.sampler == "langevin":  # continuous actions (docs/langevin.md)
+        elif ctrl.params.sampler == "langevin" and log_q is None:  # docs/langevin.md
             v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx)
         return v, omega, pol
 
@@ -468,6 +561,10 @@ class DriveLoop:
                 self.mcap.log(lt, f"zero command: {s.reason}", level="warning")
             if s.preference is not self._last_pref:
                 self.mcap.preference(lt, s.preference)
+            if s.veto and s.veto != self._last_veto:
+                self.mcap.log(lt, f"Stop veto by {', '.join(s.veto)}", level="warning")
+            if s.operators or s.veto:
+                self.mcap.operators(lt, [o.to_dict() for o in s.operators], s.veto)
             if truth is not None:
                 self.mcap.lane_pose(lt, truth[0], truth[1], topic="/lane_pose/truth")
             self.mcap.command(lt, s.v, s.omega, barrier=s.barrier)
@@ -481,8 +578,11 @@ class DriveLoop:
                 self.mcap.env_model(lt, s.pred, self.theta())
             if jpeg is not None:
                 self.mcap.jpeg(lt, jpeg)
+        if s.veto and s.veto != self._last_veto:
+            _log.info("Stop veto by %s", ", ".join(s.veto))
         self._last_reason = s.reason
         self._last_pref = s.preference
+        self._last_veto = s.veto
         if self.csv is not None:
             self.csv.write({**self.row(s), **(csv_extra or {})})
 
@@ -499,5 +599,8 @@ class DriveLoop:
             "reason": s.reason,
             "pred_d": None if s.pred is None else s.pred[0],
             "pred_phi": None if s.pred is None else s.pred[1],
+            "operators": (json.dumps([o.to_dict() for o in s.operators], separators=(",", ":"))
+                          if s.operators else None),
+            "veto": " ".join(s.veto) if s.veto else None,
             **self.theta(),
         }

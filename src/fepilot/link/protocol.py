@@ -7,9 +7,11 @@ Two protocols share the robot's port; the first significant byte of a connection
   so that ``nc`` can be used by hand. Any other byte is *invalid*.
 * **json**: one JSON object per line (LF terminated, UTF-8), starting with ``{``::
 
-      {"preference": "F", "seq": 12, "t": 1718000000.25, "token": "secret"}\n
+      {"preference": "F", "seq": 12, "t": 1718000000.25, "token": "secret", "operator": "ana"}\n
 
   ``preference`` is required (``F``, ``L``, ``R``, ``S``, ``none`` or a long name);
+  ``operator`` (optional, 1–64 printable characters) names who sends it, so that several
+  people can drive together (``--operators shared``) and each keeps their own trust;
   ``seq`` (int >= 0) and ``t`` (sender's clock, seconds) are optional; a message whose ``seq``
   is not larger than the last one accepted on the connection is *stale* and dropped;
   ``token`` is checked when the server has one. ``{"type": "ping"}`` is a keep-alive that
@@ -69,6 +71,8 @@ class Event:
         The JSON sequence number, if any.
     t : float or None
         The sender's timestamp, if any.
+    operator : str or None
+        The JSON ``operator`` name, if any.
     """
 
     kind: EventKind
@@ -76,6 +80,7 @@ class Event:
     detail: str = ""
     seq: int | None = None
     t: float | None = None
+    operator: str | None = None
 
 
 @dataclass(frozen=True)
@@ -107,7 +112,8 @@ class ParserConfig:
             raise ValueError("token must be a non-empty string or None")
 
 
-_KNOWN_KEYS = frozenset({"preference", "seq", "t", "token", "type"})
+_KNOWN_KEYS = frozenset({"preference", "seq", "t", "token", "type", "operator"})
+_MAX_OPERATOR = 64
 
 
 class LinkParser:
@@ -230,6 +236,13 @@ class LinkParser:
             isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t)
         ):
             return self._invalid("t must be a finite number")
+        operator = obj.get("operator")
+        if operator is not None and not (
+            isinstance(operator, str) and 0 < len(operator) <= _MAX_OPERATOR
+            and operator.isprintable() and operator.strip() == operator
+        ):
+            return self._invalid(f"operator must be 1-{_MAX_OPERATOR} printable characters "
+                                 "without surrounding spaces")
         if "preference" not in obj:
             return self._invalid("missing key 'preference'")
         try:
@@ -240,4 +253,5 @@ class LinkParser:
             if self._last_seq is not None and seq <= self._last_seq:
                 return Event(EventKind.STALE, None, f"seq {seq} <= {self._last_seq}", seq)
             self._last_seq = seq
-        return Event(EventKind.PREFERENCE, pref, "", seq, None if t is None else float(t))
+        return Event(EventKind.PREFERENCE, pref, "", seq, None if t is None else float(t),
+                     operator)

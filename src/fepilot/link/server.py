@@ -2,11 +2,14 @@
 
 One listening socket (127.0.0.1:5005 unless told otherwise), a ``selectors`` loop in one
 background thread, and per connection a :class:`~fepilot.link.protocol.LinkParser` that
-auto-detects the authors' one-byte protocol or our JSON lines. Arbitration: the first
-connection drives; while it is connected, further connections are refused with a one-line
-JSON message (``extra_clients="refuse"``) or kept as read-only watchers that receive the
-state (``extra_clients="watch"``). A driver silent for ``takeover_after_s`` loses its slot to
-the next connection (this also frees the slot held by a half-open connection).
+auto-detects the authors' one-byte protocol or our JSON lines. Arbitration with a single-driver
+inbox: the first connection drives; while it is connected, further connections are refused with
+a one-line JSON message (``extra_clients="refuse"``) or kept as read-only watchers that receive
+the state (``extra_clients="watch"``). A driver silent for ``takeover_after_s`` loses its slot
+to the next connection (this also frees the slot held by a half-open connection). With a shared
+inbox (``operators = "shared"``) every connection, up to ``max_connections``, is an operator:
+named by the first JSON ``operator`` field it sends, else by the connection (one operator per
+byte-protocol connection).
 """
 
 from __future__ import annotations
@@ -44,6 +47,12 @@ class _Conn:
     welcomed: bool = False
     n_invalid: int = 0
     closing: bool = False
+    operator: str | None = None  # the JSON ``operator`` name, once sent
+
+    @property
+    def name(self) -> str:
+        """Who this connection is to the inbox: its operator name, or the connection."""
+        return self.operator if self.operator is not None else self.source
 
 
 class LinkServer:
@@ -227,13 +236,15 @@ class LinkServer:
             source = f"tcp#{next(self._ids)}:{addr[0]}:{addr[1]}"
             now = time.monotonic()
             driver = self._driver()
-            if driver is not None and now - driver.t_rx > self.takeover_after_s:
+            if (not self.inbox.shared and driver is not None
+                    and now - driver.t_rx > self.takeover_after_s):
                 self._send_line(driver, {"type": "closed", "reason": "replaced after "
                                          f"{now - driver.t_rx:.1f} s of silence"})
                 self._flush(driver)
                 self._close(driver, "silent driver replaced")
                 driver = None
-            if driver is None:
+            if driver is None or (self.inbox.shared
+                                  and len(self._conns) < self.max_connections):
                 role = "driver"
             elif self.extra_clients == "watch" and len(self._conns) < self.max_connections:
                 role = "watch"
@@ -275,6 +286,12 @@ class LinkServer:
         submit: Preference | None = None
         greet = False
         for ev in conn.parser.feed(data):
+            if ev.operator is not None and conn.operator is None:
+                conn.operator = ev.operator
+                log.info("link: %s is operator %r", conn.source, ev.operator)
+            elif ev.operator is not None and ev.operator != conn.operator:
+                log.warning("link: %s sent operator %r after %r; a connection keeps its first "
+                            "name", conn.source, ev.operator, conn.operator)
             if ev.kind is EventKind.PREFERENCE:
                 submit = ev.preference
                 greet = True
@@ -305,7 +322,7 @@ class LinkServer:
         if submit is not None:
             conn.last_pref = submit
             changed = self.inbox.current() != submit
-            self.inbox.submit(submit, conn.source)
+            self.inbox.submit(submit, conn.name)
             if changed:
                 self._broadcast({"type": "state", "preference": submit.value})
         if greet and conn.parser.mode == "json" and not conn.welcomed:
@@ -358,6 +375,6 @@ class LinkServer:
                 pass
         conn.sock.close()
         if conn.role == "driver":
-            self.inbox.disconnect(conn.source)
+            self.inbox.disconnect(conn.name)
             self._broadcast({"type": "state", "preference": self.inbox.current().value})
         log.info("link: %s closed (%s)", conn.source, reason)

@@ -73,6 +73,10 @@ class LiveConfig:
     env_model : Path or None
         Start from this saved environment-model posterior (``env_model.npz``); with ``learn``
         off it is used as it is.
+    operators : {"single", "shared"}
+        One driver at a time (the first to send; default), or every operator (link
+        connections, console sessions) pooled in the generative model with their trust
+        (docs/pooling.md, docs/trust.md).
     """
 
     preset: str = "full_lap"
@@ -96,6 +100,7 @@ class LiveConfig:
     mcap: Path | None = None
     learn: str = "off"
     env_model: Path | None = None
+    operators: str = "single"
 
     def __post_init__(self) -> None:
         for name in ("out", "mcap", "env_model"):
@@ -121,6 +126,9 @@ class LiveConfig:
                              f"{self.on_unknown!r}")
         if self.learn not in ("off", "online"):
             raise ValueError(f"LiveConfig.learn must be 'off' or 'online', got {self.learn!r}")
+        if self.operators not in ("single", "shared"):
+            raise ValueError(f"LiveConfig.operators must be 'single' or 'shared', got "
+                             f"{self.operators!r}")
         if self.safe_mode not in SAFE_MODES:
             raise ValueError(
                 f"LiveConfig.safe_mode must be one of {SAFE_MODES}, got {self.safe_mode!r}")

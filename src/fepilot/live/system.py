@@ -115,7 +115,8 @@ class LiveSystem:
         self.vehicle = Vehicle(self.testbed.vehicle, self.start_pose, act_rng)
         sensor = make_sensor(config.perception, noise=self.testbed.sensing)
         self.robot = SimulatedRobot(self.track, self.vehicle, sensor, self._sense_rng)
-        self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode)
+        self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode,
+                                     operators=config.operators)
         # the one drive loop, on the monotonic clock of the inbox (its timeouts are real time)
         self.loop = DriveLoop(
             self.controller,
@@ -365,7 +366,24 @@ class LiveSystem:
             "paused": self._paused, "episode": self.episode, "running": not self._stop.is_set(),
             "fault": self.fault, "compute_ms": row["compute_ms"],
             "camera_fps": round(self.frames.fps, 2),
+            "q": [] if pol is None else [round(float(q), 5) for q in np.exp(pol.log_q_u)],
+            **self._operators(status, s),
         })
+
+    def _operators(self, status: Any, s: Step) -> dict[str, Any]:
+        """The operators present with their preference, trust and weight, and the veto."""
+        trust = {o.name: o.to_dict() for o in s.operators}
+        p = self.params
+        present = status.operators
+        ops = []
+        for name, pref, age in present:  # a handful of operators
+            entry = trust.get(name) or {
+                "name": name, "preference": pref.value, "sigma_v": p.sigma_v,
+                "sigma_omega": p.sigma_omega, "weight": 1.0 / len(present),
+                "free_energy": None, "steps": 0}
+            ops.append({**entry, "age_s": round(float(age), 3)})
+        return {"operators": ops, "veto": list(s.veto), "operator_mode": self.inbox.mode,
+                "pooling": p.pooling, "trust": p.trust}
 
     def _publish_idle(self) -> None:
         """Publish the current state without stepping (start, pause, end)."""
@@ -385,6 +403,7 @@ class LiveSystem:
             "safe": status.safe, "reason": status.reason, "paused": self._paused,
             "episode": self.episode, "running": self._started and not self._stop.is_set(),
             "fault": self.fault, "camera_fps": round(self.frames.fps, 2),
+            "operator_mode": self.inbox.mode,
         })
         if self._stop.is_set():
             base["chosen"] = {"v": 0.0, "omega": 0.0}

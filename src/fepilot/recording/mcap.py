@@ -20,7 +20,7 @@ import json
 import math
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -45,6 +45,7 @@ TOPICS: dict[str, str] = {
     "image": "/camera/image",
     "log": "/log",
     "env_model": "/env_model",
+    "operators": "/operators",
 }
 
 _NUMBER: dict[str, Any] = {"type": ["number", "null"]}
@@ -104,6 +105,14 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
         "and its current parameters theta",
         {"t": {"type": "number"}, "pred_d": _NUMBER, "pred_phi": _NUMBER,
          "theta": {"type": "object", "additionalProperties": {"type": "number"}}},
+    ),
+    "fepilot.Operators": _object(
+        "fepilot.Operators",
+        "The operators present, their preference and trust (sigma_v, sigma_omega, pooling "
+        "weight), and who vetoed with a Stop",
+        {"t": {"type": "number"},
+         "operators": {"type": "array", "items": {"type": "object"}},
+         "veto": {"type": "array", "items": {"type": "string"}}},
     ),
     "foxglove.CompressedImage": _object(
         "foxglove.CompressedImage",
@@ -263,6 +272,14 @@ class McapLog:
         payload = {"t": float(t), "pred_d": _num(pred[0]), "pred_phi": _num(pred[1]),
                    "theta": {k: _num(v) for k, v in theta.items()}}
         self._write(TOPICS["env_model"], "fepilot.EnvModel", t, payload)
+
+    def operators(self, t: float, operators: Sequence[Mapping[str, Any]],
+                  veto: Sequence[str] = ()) -> None:
+        """Log the operators present (``OperatorState.to_dict`` each) and the Stop veto."""
+        ops = [{k: (_num(v) if isinstance(v, float) else v) for k, v in o.items()}
+               for o in operators]
+        self._write(TOPICS["operators"], "fepilot.Operators", t,
+                    {"t": float(t), "operators": ops, "veto": [str(n) for n in veto]})
 
     def preference(self, t: float, pref: object) -> None:
         """Log the preference in force (a ``Preference`` or its wire symbol)."""

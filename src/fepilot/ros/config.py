@@ -53,6 +53,9 @@ class NodeConfig:
     perception : str
         ``"lane-filter"`` (subscribe to Duckietown's lane pose) or ``"vision"`` (estimate it from
         the camera's images, :mod:`fepilot.ros.vision`).
+    operators : str
+        ``"single"`` (one driver at a time) or ``"shared"`` (the gesture topic and every link
+        connection pooled, docs/pooling.md).
     """
 
     robot: str
@@ -66,6 +69,7 @@ class NodeConfig:
     d_limit_m: float = 0.5
     phi_limit_rad: float = math.pi
     perception: str = "lane-filter"
+    operators: str = "single"
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.robot):
@@ -85,6 +89,8 @@ class NodeConfig:
             raise ValueError(f"gesture_topic {self.gesture_topic!r} is not a valid ROS topic")
         if not _NAME.match(self.node_name):
             raise ValueError(f"node_name {self.node_name!r} is not a valid ROS name")
+        if self.operators not in ("single", "shared"):
+            raise ValueError(f"operators must be 'single' or 'shared', got {self.operators!r}")
         if self.perception not in PERCEPTIONS:
             raise ValueError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
 

@@ -203,7 +203,8 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             out.mkdir(parents=True, exist_ok=True)
             (out / "config.toml").write_text(controller.params.to_toml(), encoding="utf-8")
             csv = RunLog(out / "log.csv", extra_columns=log_columns(controller))
-        inbox = PreferenceInbox(config.gesture_timeout_s, config.safe_mode)
+        inbox = PreferenceInbox(config.gesture_timeout_s, config.safe_mode,
+                                operators=config.operators)
         loop = DriveLoop(controller, config.drive_config(options.learn), inbox,
                          np.random.default_rng(options.seed), mcap=mcap, csv=csv)
         led = LedIndicator()

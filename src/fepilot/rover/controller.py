@@ -307,30 +307,42 @@ class Controller:
         return mu_p, mu_q, terms
 
     def policy(self, x: ArrayLike, preference: Preference | str,
-               context: EnvContext | None = None) -> RoverPolicy:
+               context: EnvContext | None = None,
+               log_q_u: ArrayLike | None = None) -> RoverPolicy:
         """pi*(u|x) with all its terms, for one state x = [d, phi] and a preference.
 
         ``context`` (previous command, road curvature) matters only to a learned environment
-        model.
+        model. ``log_q_u`` (M,), a normalized log q(u|x) over the action set (several operators
+        pooled, docs/pooling.md), replaces the preference's; the preference still gives u_ref,
+        the barrier flag and the Stop bypass.
         """
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
+        prior = self._log_q_u[pref]
+        if log_q_u is not None:
+            prior = np.asarray(log_q_u, dtype=np.float64)
+            if prior.shape != (self.M,) or np.any(np.isnan(prior)):
+                raise ValueError(f"log_q_u must be {self.M} numbers (no NaN), got shape "
+                                 f"{prior.shape}")
+            if self._lookahead is not None:
+                raise ValueError("horizon > 1 caches the cost-to-go per preference: a pooled "
+                                 "q(u|x) needs horizon = 1")
         mu_p, mu_q, terms = self._loss_terms(xs[None, :], context)
         if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
             terms = dataclasses.replace(terms, expected_cost=terms.expected_cost
                                         + self._lookahead.expected(xs[None, :], pref))
-        log_q_u, fallback = self._constrained(self._log_q_u[pref], xs[None, :], context, mu_p)
-        log_q_u = log_q_u[0]
+        constrained, fallback = self._constrained(prior, xs[None, :], context, mu_p)
+        lq = constrained[0]
         loss = terms.loss[0]
-        pi = integrated_policy(log_q_u, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
+        pi = integrated_policy(lq, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
         # The same argmax as ``act`` (which may take the fast path), ties included.
-        index = (self._argmax_index(xs, pref) if self._quadratic
+        index = (self._argmax_index(xs, pref) if self._quadratic and log_q_u is None
                  else int(argmax_index(pi.log_probs)))
         bypassed = pref is Preference.STOP
         chosen = (0.0, 0.0) if bypassed else (
             float(self.actions[index, 0]), float(self.actions[index, 1]))
         return RoverPolicy(
-            actions=self.actions, log_q_u=log_q_u, mu_p=mu_p[0], mu_q=mu_q[0],
+            actions=self.actions, log_q_u=lq, mu_p=mu_p[0], mu_q=mu_q[0],
             kl=terms.kl[0], expected_cost=terms.expected_cost[0],
             action_cost=terms.action_cost[0] + terms.exploration[0], loss=loss,
             log_probs=pi.log_probs, log_Z=float(pi.log_Z), index=-1 if bypassed else index,

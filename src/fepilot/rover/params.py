@@ -15,12 +15,14 @@ from typing import Any
 
 from fepilot.core.config import check_keys
 from fepilot.core.loss import EXPECTATIONS
+from fepilot.core.pooling import POOLINGS
 
 SAMPLERS: tuple[str, ...] = ("argmax", "random", "langevin")
 LANGEVIN_METHODS: tuple[str, ...] = ("mala", "ula")
 LANGEVIN_PICKS: tuple[str, ...] = ("mode", "sample")
 GENERATIVE_STATES: tuple[str, ...] = ("model", "environment")
 SAFETIES: tuple[str, ...] = ("soft", "cbf", "both")
+TRUSTS: tuple[str, ...] = ("fixed", "learned")
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,18 @@ class RoverParams:
     # cost-to-go of a backward recursion on a horizon_grid x horizon_grid (d, phi) grid.
     horizon: int = 1
     horizon_grid: int = 41
+    # Several operators (docs/pooling.md, docs/trust.md): how their q_i(u|x) are pooled, and
+    # whether each one's trust (sigma_v, sigma_omega, pooling weight) stays at the values above
+    # ("fixed", equal weights) or is learned by free energy ("learned") over a sliding window.
+    pooling: str = "geometric"
+    trust: str = "fixed"
+    trust_window: int = 50  # steps (10 s at dt = 0.2 s)
+    trust_grid: int = 9  # candidate values per spread, geometric between the bounds
+    trust_sigma_v_min: float = 0.05  # m/s
+    trust_sigma_v_max: float = 1.0
+    trust_sigma_omega_min: float = 0.5  # rad/s
+    trust_sigma_omega_max: float = 10.0
+    trust_weight_min: float = 0.05  # the floor of a learned pooling weight
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -134,6 +148,21 @@ class RoverParams:
         if self.horizon < 1 or self.horizon_grid < 2:
             raise ValueError(f"parameter 'horizon' must be >= 1 and 'horizon_grid' >= 2, got "
                              f"{self.horizon!r}, {self.horizon_grid!r}")
+        if self.pooling not in POOLINGS:
+            raise ValueError(f"parameter 'pooling' must be one of {POOLINGS}, got {self.pooling!r}")
+        if self.trust not in TRUSTS:
+            raise ValueError(f"parameter 'trust' must be one of {TRUSTS}, got {self.trust!r}")
+        if self.trust_window < 1 or self.trust_grid < 2:
+            raise ValueError(f"parameters 'trust_window' must be >= 1 and 'trust_grid' >= 2, got "
+                             f"{self.trust_window!r}, {self.trust_grid!r}")
+        for lo, hi in (("trust_sigma_v_min", "trust_sigma_v_max"),
+                       ("trust_sigma_omega_min", "trust_sigma_omega_max")):
+            if not 0.0 < getattr(self, lo) < getattr(self, hi) < float("inf"):
+                raise ValueError(f"parameters {lo!r} < {hi!r} must be positive and finite, got "
+                                 f"{getattr(self, lo)!r}, {getattr(self, hi)!r}")
+        if not 0.0 <= self.trust_weight_min <= 0.5:
+            raise ValueError(f"parameter 'trust_weight_min' must be in [0, 0.5], got "
+                             f"{self.trust_weight_min!r}")
         if self.safety not in SAFETIES:
             raise ValueError(f"parameter 'safety' must be one of {SAFETIES}, got {self.safety!r}")
         if not 0.0 < self.cbf_alpha <= 1.0:

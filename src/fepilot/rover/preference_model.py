@@ -53,3 +53,27 @@ class TruncatedGaussianPreference:
         z = (u - u_ref[..., None, :]) / scale  # (..., M, 2)
         logits = -0.5 * np.sum(z**2, axis=-1)  # Gaussian kernel around u_ref
         return np.asarray(logits - logsumexp(logits, axis=-1, keepdims=True), dtype=np.float64)
+
+
+def log_q_candidates(u: FloatArray, u_ref: FloatArray | None, sigmas: FloatArray) -> FloatArray:
+    """log q(u|x) of G candidate spreads at once (the trust grid, docs/trust.md).
+
+    Parameters
+    ----------
+    u : array (M, 2)
+        The action set.
+    u_ref : array (2,) or None
+        The desired input; ``None`` gives the uniform prior for every candidate.
+    sigmas : array (G, 2)
+        Candidate (sigma_v, sigma_omega).
+
+    Returns
+    -------
+    array (G, M), each row normalized over the actions.
+    """
+    G, M = sigmas.shape[0], u.shape[0]
+    if u_ref is None:
+        return np.full((G, M), -np.log(M))
+    z = (u[None, :, :] - np.asarray(u_ref, dtype=np.float64)) / sigmas[:, None, :]  # (G, M, 2)
+    logits = -0.5 * np.sum(z**2, axis=-1)
+    return np.asarray(logits - logsumexp(logits, axis=-1, keepdims=True), dtype=np.float64)
