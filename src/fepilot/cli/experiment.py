@@ -16,13 +16,15 @@ def register(subparsers: Any) -> None:
         description="Run the paper's straight-lane or full-lap experiment on the simulated "
         "Duckietown testbed; writes log.csv, metrics.json, config.toml and PNG figures.",
     )
-    p.add_argument("kind", choices=("straight", "lap", "samplers", "adapt", "safety"),
+    p.add_argument("kind", choices=("straight", "lap", "samplers", "adapt", "safety", "trust"),
                    help="which experiment: the straight lane, the full lap, the lap driven "
                    "by each sampler (argmax, grid random, Langevin mode / sample) side by side, "
                    "or adapt: the lap on a robot unlike the unicycle (speed gain 0.7, turn gain "
                    "0.45, delay, lags, trim) with the fixed, the learned and the learned + "
                    "exploring environment model, or safety: a pushing operator against the "
-                   "soft barrier, the hard CBF constraint and both (docs/safety.md)")
+                   "soft barrier, the hard CBF constraint and both (docs/safety.md), or trust: a "
+                   "cooperative and an adversarial operator pooled, fixed vs learned trust "
+                   "(docs/trust.md)")
     p.add_argument("--out", default=None, help="output directory (default: runs/<kind>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
     p.add_argument("--preset", default=None,
@@ -100,6 +102,21 @@ def run(args: argparse.Namespace) -> int:
                             duration=60.0 if args.duration is None else args.duration,
                             delay=0.1 if args.delay is None else args.delay)
         print(run_safety(safety, args.out or "runs/safety", progress=not args.quiet)["text"])
+        return 0
+    if args.kind == "trust":
+        from fepilot.experiments.trust import TrustSpec, run_trust
+
+        n = 10 if args.runs is None else args.runs
+        extra = parse_overrides(args.overrides)
+        unknown = sorted(set(extra) - {"pooling"})
+        if unknown:
+            raise ValueError(f"experiment trust takes only --set pooling=..., got {unknown}")
+        trust = TrustSpec(seeds=tuple(range(args.seed, args.seed + n)),
+                          duration=60.0 if args.duration is None else args.duration,
+                          delay=0.1 if args.delay is None else args.delay,
+                          preset=args.preset or "full_lap",
+                          pooling=str(extra.get("pooling", "geometric")))
+        print(run_trust(trust, args.out or "runs/trust", progress=not args.quiet)["text"])
         return 0
     runs = 1 if args.runs is None else args.runs
     if args.kind == "samplers":

@@ -15,8 +15,9 @@ likelihood within the grid's bounds (docs/trust.md).
 
 Pooling weights follow from the same evidence: with a uniform prior over which person's model
 explains the agent's data, Bayes' rule gives the posterior probability exp(-F_i) / sum_j
-exp(-F_j); :func:`evidence_weights` puts each person on a common window of W steps (their mean
-free energy per step times W) and mixes with the uniform floor ``w_min`` (Eq. trust_weights).
+exp(-F_j); :func:`evidence_weights` compares the people on the evidence they have in common
+(their mean free energy per step times the fewest steps any of them has) and mixes with the
+uniform floor ``w_min`` (Eq. trust_weights).
 """
 
 from __future__ import annotations
@@ -114,19 +115,19 @@ class WindowedFreeEnergy:
         return b if self.batched else int(b[0])
 
 
-def evidence_weights(mean_free_energy: ArrayLike, window: int, w_min: float = 0.0) -> FloatArray:
+def evidence_weights(mean_free_energy: ArrayLike, steps: int, w_min: float = 0.0) -> FloatArray:
     """Pooling weights from each person's evidence (Eq. trust_weights):
 
-        w_i = w_min + (1 - K w_min) exp(-W Fbar_i) / sum_j exp(-W Fbar_j),
+        w_i = w_min + (1 - K w_min) exp(-n Fbar_i) / sum_j exp(-n Fbar_j),
 
-    the posterior probability of person i's model after W steps with a uniform prior, floored.
+    the posterior probability of person i's model after n steps with a uniform prior, floored.
 
     Parameters
     ----------
     mean_free_energy : array (K,)
         Fbar_i, each person's accumulated free energy per step in their window.
-    window : int
-        W, the common number of steps the evidence is scaled to (>= 1).
+    steps : int
+        n, the number of steps of evidence compared (>= 1): the fewest any person has.
     w_min : float
         The floor of every weight, 0 <= w_min <= 1 / K.
 
@@ -138,9 +139,9 @@ def evidence_weights(mean_free_energy: ArrayLike, window: int, w_min: float = 0.
     K = f.shape[0] if f.ndim == 1 else 0
     if K < 1 or not np.all(np.isfinite(f)):
         raise ValueError(f"mean_free_energy must be K >= 1 finite values, got {f}")
-    if window < 1 or not (0.0 <= w_min <= 1.0 / K):
-        raise ValueError(f"window must be >= 1 and 0 <= w_min <= 1/K = {1.0 / K}, got "
-                         f"{window}, {w_min}")
-    a = -float(window) * f
-    post = np.exp(a - logsumexp(a))  # exp(-W Fbar_i) / sum_j exp(-W Fbar_j)
+    if steps < 1 or not (0.0 <= w_min <= 1.0 / K):
+        raise ValueError(f"steps must be >= 1 and 0 <= w_min <= 1/K = {1.0 / K}, got "
+                         f"{steps}, {w_min}")
+    a = -float(steps) * f
+    post = np.exp(a - logsumexp(a))  # exp(-n Fbar_i) / sum_j exp(-n Fbar_j)
     return np.asarray(w_min + (1.0 - K * w_min) * post, dtype=np.float64)

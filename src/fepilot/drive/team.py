@@ -9,8 +9,9 @@ has the preset's spreads and the weights are equal; with ``trust = "learned"`` (
 - each operator's spreads are the candidates (a ``trust_grid`` x ``trust_grid`` geometric grid
   within the configured bounds) with the least free energy accumulated over the last
   ``trust_window`` steps in which that operator's preference was in force (Eq. trust_window);
-- the weights of the operators present are their evidence weights (Eq. trust_weights), floored
-  at ``trust_weight_min``.
+- the weights of the operators present are their evidence weights (Eq. trust_weights): the
+  posterior probability of each one's model on the steps of evidence they have in common,
+  floored at ``trust_weight_min``.
 
 The step's loss l~(x, u) does not depend on q, so one loss per step serves every candidate.
 """
@@ -148,7 +149,8 @@ class Team:
             rows = [self._cands[pr][g] if ok else self._fixed[pr]
                     for pr, g, ok in zip(prefs, best, seen, strict=True)]
             if np.any(seen):  # a newcomer counts as the mean of the others (neutral)
-                w = evidence_weights(np.where(seen, fbar, np.mean(fbar[seen])), self.window,
+                n = int(np.min(count[seen]))  # the evidence they all have
+                w = evidence_weights(np.where(seen, fbar, np.mean(fbar[seen])), n,
                                      min(self.weight_min, 1.0 / K))  # (Eq. trust_weights)
             else:
                 w = np.full(K, 1.0 / K)

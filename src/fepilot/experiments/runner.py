@@ -11,7 +11,7 @@ from the logged poses after the run (one vectorized ``lane_pose`` call).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fepilot.drive.config import DriveConfig, SafeReaction
-from fepilot.drive.loop import DriveLoop, ScheduledPreferences
+from fepilot.drive.loop import DriveLoop, ScheduledPreferences, ScheduledTeam
 from fepilot.drive.simulated import SimulatedRobot
 from fepilot.experiments.sensors import LaneSensor, TruthSensor
 from fepilot.human.scripted import Schedule
@@ -107,6 +107,9 @@ class RunResult:
         What the run used.
     policies : dict of int to RoverPolicy
         pi*(u|x) at the steps asked for with ``policy_steps``.
+    operators : dict of str to dict of str to array (K,)
+        With several scripted operators (``operators=``), per operator and step: their
+        ``preference`` (str), ``sigma_v``, ``sigma_omega``, ``weight`` and ``free_energy``.
     """
 
     arrays: dict[str, NDArray[Any]]
@@ -123,6 +126,7 @@ class RunResult:
     invalid_measurements: int = 0
     safe_reaction: SafeReaction = field(default_factory=SafeReaction)
     policies: dict[int, RoverPolicy] = field(default_factory=dict)
+    operators: dict[str, dict[str, NDArray[Any]]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.arrays["time"].shape[0])
@@ -142,6 +146,7 @@ def run_experiment(
     learn: str = "off",
     progress: Callable[[int], None] | None = None,
     policy_steps: Collection[int] = (),
+    operators: Mapping[str, Schedule] | None = None,
 ) -> RunResult:
     """Run the closed loop for ``duration`` seconds on the one drive loop
     (:class:`~fepilot.drive.loop.DriveLoop`).
@@ -172,6 +177,9 @@ def run_experiment(
     policy_steps : collection of int
         Steps whose whole policy pi*(u|x) is kept in ``RunResult.policies`` (with a learning
         model the policy depends on the model of that moment).
+    operators : mapping of str to Schedule, optional
+        Several scripted operators present at once, pooled with their trust (docs/pooling.md,
+        docs/trust.md); ``schedule`` is then only the run's label.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -190,8 +198,12 @@ def run_experiment(
     sense_rng, act_rng, policy_rng = rng.spawn(3)
     vehicle = Vehicle(tb.vehicle, trk.pose_at(0.0, tb.start_d, tb.start_phi), act_rng)
     robot = SimulatedRobot(trk, vehicle, sen, sense_rng)
+    source = ScheduledPreferences(schedule) if operators is None else ScheduledTeam(operators)
     loop = DriveLoop(controller, DriveConfig(on_unknown=react, learn=learn, policy=False),
-                     ScheduledPreferences(schedule), policy_rng, clock=lambda: 0.0)
+                     source, policy_rng, clock=lambda: 0.0)
+    team: dict[str, list[tuple[str, float, float, float, float]]] = {
+        n: [] for n in (operators or {})}
+    absent = ("none", math.nan, math.nan, math.nan, math.nan)
     learning = loop.learner is not None
     K = math.floor(duration / p.dt + 1e-9)
     rows: list[tuple[float, ...]] = []  # time d phi g_v g_omega v omega barrier conf known pred
@@ -219,6 +231,12 @@ def run_experiment(
         if isinstance(model := controller.environment_model, LearnedLaneModel) and learning:
             thetas.append({**loop.theta(), **{f"gain_{n}": g for n, g in model.gains().items()},
                            **{f"gain_std_{n}": g for n, g in model.gain_std().items()}})
+        if team:
+            now = {o.name: o for o in s.operators}
+            for name, rows_i in team.items():  # per operator: a handful
+                o = now.get(name)
+                rows_i.append(absent if o is None else (o.preference.value, o.sigma_v,
+                                                        o.sigma_omega, o.weight, o.free_energy))
         if k in keep and s.pose is not None:
             policies[k] = controller.policy(np.array(s.pose), s.preference, s.context)
         robot.actuate(s)
@@ -251,6 +269,11 @@ def run_experiment(
     for name in thetas[0] if learning and thetas else theta0:  # per step when learning
         arrays[name] = (np.array([th[name] for th in thetas]) if learning
                         else np.full(K, theta0[name]))
+    ops = {name: {"preference": np.array([r[0] for r in rows_i], dtype=str),
+                  **{key: np.array([r[j] for r in rows_i], dtype=np.float64)
+                     for j, key in enumerate(("sigma_v", "sigma_omega", "weight",
+                                              "free_energy"), start=1)}}
+           for name, rows_i in team.items()}
     return RunResult(arrays, fine, np.asarray(fine_truth.d, dtype=np.float64), trk, schedule,
                      controller, tb, kind, seed, K * p.dt, getattr(sen, "name", "custom"),
-                     int(K - np.count_nonzero(num[:, 9])), react, policies)
+                     int(K - np.count_nonzero(num[:, 9])), react, policies, ops)
