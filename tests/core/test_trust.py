@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from fepilot.core.trust import WindowedFreeEnergy, free_energies
+from fepilot.core.trust import WindowedFreeEnergy, evidence_weights, free_energies
 
 
 def test_window_sum_equals_a_direct_sum_of_the_last_steps() -> None:
@@ -66,3 +66,40 @@ def test_agreement_gains_trust_and_conflict_loses_it() -> None:
             acc.add(free_energies(np.stack([_log_q(u, r, s) for s in grid]), loss))
         best[name] = grid[acc.best()]
     assert best["agrees"] < best["conflicts"]
+
+
+def test_batched_windows_equal_independent_ones() -> None:
+    """S people updated on different steps: each slot is its own sliding window."""
+    rng = np.random.default_rng(2)
+    batch = WindowedFreeEnergy(3, window=5, slots=4)
+    single = [WindowedFreeEnergy(3, window=5) for _ in range(4)]
+    for _ in range(40):
+        rows = np.flatnonzero(rng.random(4) < 0.6)
+        f = rng.normal(size=(len(rows), 3))
+        batch.add(f, rows=rows)
+        for r, fr in zip(rows, f, strict=True):
+            single[r].add(fr)
+        np.testing.assert_allclose(batch.total, [s.total for s in single], atol=1e-12)
+        assert list(batch.count) == [s.count for s in single]
+        assert list(batch.best()) == [s.best() for s in single]
+    with pytest.raises(ValueError, match="distinct"):
+        batch.add(np.zeros((2, 3)), rows=[1, 1])
+    batch.reset([0])
+    assert batch.count[0] == 0 and np.all(batch.total[0] == 0)
+
+
+def test_evidence_weights_are_the_bayes_posterior_floored() -> None:
+    """Uniform prior over K models, evidence exp(-n Fbar_i): Bayes' rule by hand."""
+    fbar = np.array([0.10, 0.25, 0.40])
+    n = 7
+    evidence = np.exp(-n * fbar)
+    posterior = evidence / evidence.sum()
+    np.testing.assert_allclose(evidence_weights(fbar, n), posterior, rtol=1e-12)
+    w = evidence_weights(fbar, 500, w_min=0.05)  # overwhelming evidence: the floor holds
+    np.testing.assert_allclose(w.sum(), 1.0)
+    assert np.all(w >= 0.05 - 1e-12) and w[0] == pytest.approx(0.9)
+    np.testing.assert_allclose(evidence_weights([0.3, 0.3], 9, 0.1), [0.5, 0.5])
+    with pytest.raises(ValueError):
+        evidence_weights([0.1, 0.2, 0.3], 5, w_min=0.5)  # K w_min > 1
+    with pytest.raises(ValueError):
+        evidence_weights([0.1, np.nan], 5)

@@ -85,3 +85,15 @@ def test_concurrent_submissions_and_wait() -> None:
         t.join()
     assert box.version == v0 + 2000
     assert box.current() is P.FORWARD
+
+
+def test_shared_inbox_lists_operators_and_drops_the_silent() -> None:
+    inbox = PreferenceInbox(timeout_s=1.0, operators="shared")
+    assert inbox.submit("F", "ana", t=0.0) and inbox.submit("L", "ben", t=0.5)
+    assert inbox.operators(0.9) == {"ana": Preference.FORWARD, "ben": Preference.LEFT}
+    assert inbox.current(0.9) is Preference.LEFT  # the most recent
+    assert inbox.operators(1.2) == {"ben": Preference.LEFT}  # ana silent > 1 s
+    st = inbox.status(2.0)
+    assert st.safe and st.reason == "silent" and st.preference is Preference.STOP
+    with pytest.raises(ValueError, match="operators"):
+        PreferenceInbox(operators="many")

@@ -172,3 +172,14 @@ def test_byte_by_byte_equals_one_chunk() -> None:
     assert feed_split(data, list(range(len(data)))) == LinkParser().feed(data)
     raw = b"FFLRSXSS\n"
     assert feed_split(raw, list(range(len(raw)))) == LinkParser().feed(raw)
+
+
+def test_json_operator_names() -> None:
+    p = LinkParser()
+    ev = p.feed(b'{"preference": "F", "operator": "ana"}\n{"preference": "L"}\n')
+    assert [(e.kind, e.operator) for e in ev] == [(EventKind.PREFERENCE, "ana"),
+                                                   (EventKind.PREFERENCE, None)]
+    for bad in ('""', "7", '"x\\u0007y"', '" ana"', json.dumps("a" * 65)):
+        (e,) = LinkParser().feed(b'{"preference": "F", "operator": ' + bad.encode() + b"}\n")
+        assert e.kind is EventKind.INVALID and "operator" in e.detail, bad
+        assert e.preference is P.STOP

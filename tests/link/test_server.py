@@ -260,3 +260,30 @@ def test_parse_host_port() -> None:
     for bad in (":5005", "host:0", "host:x", "host:70000"):
         with pytest.raises(ValueError):
             parse_host_port(bad)
+
+
+def test_shared_inbox_keeps_every_named_operator() -> None:
+    """--operators shared: every connection drives, named by its JSON operator field, else by
+    the connection (the byte protocol); leaving drops only that operator."""
+    inbox = PreferenceInbox(timeout_s=5.0, operators="shared")
+    server = LinkServer(inbox, port=0).start()
+    try:
+        a, b, c = connect(server.port), connect(server.port), connect(server.port)
+        a.sendall(b'{"preference": "F", "operator": "ana"}\n')
+        b.sendall(b'{"preference": "L", "operator": "ben"}\n')
+        c.sendall(b"R")
+        assert until(lambda: len(inbox.operators()) == 3)
+        ops = inbox.operators()
+        assert ops["ana"] is P.FORWARD and ops["ben"] is P.LEFT
+        (byte_name,) = set(ops) - {"ana", "ben"}
+        assert byte_name.startswith("tcp#") and ops[byte_name] is P.RIGHT
+        a.sendall(b'{"preference": "S", "operator": "ana"}\n')
+        assert until(lambda: inbox.current() is P.STOP)  # a veto from anyone
+        b.close()
+        assert until(lambda: "ben" not in inbox.operators())
+        assert set(inbox.operators()) == {"ana", byte_name}
+        a.close()
+        c.close()
+        assert until(lambda: inbox.status().safe and inbox.status().reason == "disconnected")
+    finally:
+        server.stop()

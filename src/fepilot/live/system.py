@@ -52,7 +52,7 @@ from fepilot.live.board import Board, jsonable
 from fepilot.live.clock import Ticker
 from fepilot.live.config import LiveConfig
 from fepilot.live.frames import FrameStream, Pose, RenderFn
-from fepilot.recording.csvlog import RunLog
+from fepilot.recording.csvlog import TEXT_COLUMNS, RunLog
 from fepilot.recording.mcap import McapLog
 from fepilot.rover.controller import Controller
 from fepilot.rover.env_model import LearnedLaneModel
@@ -457,7 +457,7 @@ class LiveSystem:
         rows = self._rows
         if not rows:
             return None
-        text = ("preference", "segment", "reason")
+        text = TEXT_COLUMNS
         cols = {k: np.array([r.get(k) for r in rows]) if k in text else
                 np.array([math.nan if r.get(k) is None else r[k] for r in rows], dtype=float)
                 for k in rows[0]}

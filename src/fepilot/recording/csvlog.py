@@ -27,13 +27,14 @@ EXTRA_COLUMNS: tuple[str, ...] = (
     "preference", "segment", "curvature", "x", "y", "theta", "d_true", "phi_true",
 )
 COLUMNS: tuple[str, ...] = AUTHORS_COLUMNS + EXTRA_COLUMNS
-_TEXT_COLUMNS = {"preference", "segment", "reason"}
+#: Columns kept as text (the rest are numbers).
+TEXT_COLUMNS = {"preference", "segment", "reason", "operators", "veto"}
 
 
 def _cell(key: str, value: Any) -> str:
     if value is None:
         return ""
-    if key in _TEXT_COLUMNS:
+    if key in TEXT_COLUMNS:
         return str(getattr(value, "value", value))
     if key in ("step", "barrier"):
         return str(int(value))
@@ -102,7 +103,7 @@ def read_log(path: str | Path) -> dict[str, NDArray[Any]]:
     out: dict[str, NDArray[Any]] = {}
     for j, name in enumerate(header):
         col = [r[j] if j < len(r) else "" for r in rows]
-        if name in _TEXT_COLUMNS:
+        if name in TEXT_COLUMNS:
             out[name] = np.array(col, dtype=str)
         else:
             out[name] = np.array([float(c) if c != "" else np.nan for c in col])
