@@ -16,13 +16,16 @@ def register(subparsers: Any) -> None:
         description="Run the paper's straight-lane or full-lap experiment on the simulated "
         "Duckietown testbed; writes log.csv, metrics.json, config.toml and PNG figures.",
     )
-    p.add_argument("kind", choices=("straight", "lap", "samplers", "adapt", "safety"),
+    p.add_argument("kind",
+                   choices=("straight", "lap", "samplers", "adapt", "safety", "horizon"),
                    help="which experiment: the straight lane, the full lap, the lap driven "
                    "by each sampler (argmax, grid random, Langevin mode / sample) side by side, "
                    "or adapt: the lap on a robot unlike the unicycle (speed gain 0.7, turn gain "
                    "0.45, delay, lags, trim) with the fixed, the learned and the learned + "
                    "exploring environment model, or safety: a pushing operator against the "
-                   "soft barrier, the hard CBF constraint and both (docs/safety.md)")
+                   "soft barrier, the hard CBF constraint and both (docs/safety.md), or "
+                   "horizon: the one-step policy against the look-ahead (--horizons) on a "
+                   "rejected turn and on the lap (docs/horizon.md)")
     p.add_argument("--out", default=None, help="output directory (default: runs/<kind>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
     p.add_argument("--preset", default=None,
@@ -33,10 +36,10 @@ def register(subparsers: Any) -> None:
                    help="preference schedule: .toml/.csv file or shipped scenario name "
                    "(default: the paper's scenario for the experiment)")
     p.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds (default: the scenario's, 60 s)")
+                   help="simulated seconds (default: the scenario's, 60 s; horizon: of the lap)")
     p.add_argument("--runs", type=int, default=None,
                    help="repeat with seeds seed..seed+N-1 and aggregate mean +- std "
-                   "(default 1; adapt: 3)")
+                   "(default 1; adapt: 3; horizon: 10)")
     p.add_argument("--perception", choices=("truth", "vision"), default="truth",
                    help="lane sensor: truth (ground truth + sensing noise) or vision (the "
                    "simulated camera + the lane-pose estimator)")
@@ -76,6 +79,9 @@ def register(subparsers: Any) -> None:
                    "camera")
     p.add_argument("--compare-paper", action="store_true",
                    help="print our (d, phi) statistics next to the paper's")
+    p.add_argument("--horizons", default="1,3,10", metavar="H,H,...",
+                   help="horizon only: the look-ahead H of each compared controller "
+                   "(default 1,3,10; 1 = the paper)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_learning_arguments(p)
     p.set_defaults(func=run)
@@ -101,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
                             delay=0.1 if args.delay is None else args.delay)
         print(run_safety(safety, args.out or "runs/safety", progress=not args.quiet)["text"])
         return 0
+    if args.kind == "horizon":
+        return _horizon(args)
     runs = 1 if args.runs is None else args.runs
     if args.kind == "samplers":
         from fepilot.experiments.sampler_compare import write_comparison
@@ -157,4 +165,22 @@ def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:
     report = run_adaptation(spec, args.out or "runs/adapt", figures=args.figures != "none",
                             progress=not args.quiet)
     print(report.text)
+    return 0
+
+
+def _horizon(args: argparse.Namespace) -> int:
+    """``fepilot experiment horizon``."""
+    from fepilot.experiments.horizon import HorizonSpec, run_horizon
+
+    try:
+        horizons = tuple(int(h) for h in args.horizons.split(",") if h.strip())
+    except ValueError:
+        raise ValueError(f"--horizons must be integers separated by commas, got "
+                         f"{args.horizons!r}") from None
+    n = 10 if args.runs is None else args.runs
+    if n < 1:
+        raise ValueError(f"--runs must be >= 1, got {n}")
+    spec = HorizonSpec(horizons=horizons, seeds=tuple(range(args.seed, args.seed + n)),
+                       lap_duration=60.0 if args.duration is None else args.duration)
+    print(run_horizon(spec, args.out or "runs/horizon", progress=not args.quiet)["text"])
     return 0
