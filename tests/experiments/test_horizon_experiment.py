@@ -87,11 +87,13 @@ def test_the_look_ahead_rejects_the_turn_the_one_step_policy_follows(
     # into the barrier zone; three and ten steps ahead stay out of it and turn left less
     assert np.all(_per_seed(m, "weak", 1, "max_abs_d_m") > zone)
     assert np.all(_per_seed(m, "weak", 1, "barrier_time_s") > 0)
+    assert np.all(_per_seed(m, "weak", 1, "phi_release_rad") > 0.5)  # turned ~1 rad left
     for H in (3, 10):
         assert np.all(_per_seed(m, "weak", H, "max_abs_d_m") < zone)
         assert np.all(_per_seed(m, "weak", H, "barrier_time_s") == 0)
         assert np.all(_per_seed(m, "weak", H, "turn_agreement")
                       < _per_seed(m, "weak", 1, "turn_agreement"))
+        assert np.all(_per_seed(m, "weak", H, "phi_release_rad") < 0.25)
     # the start is the farthest point for the look-ahead: it never moves towards the edge
     start = m["turn"]["start_d_m"]
     assert np.all(_per_seed(m, "paper", 10, "max_abs_d_m") < start + 0.005)

@@ -7,15 +7,17 @@ on two scenarios, over many seeds.
   Forward. Run with the straight-lane preset at the paper's cost weights and at weakened ones
   (task weights / 10, as in the safety experiment). Per H: max |d|, the minimum margin to the
   lane edge, the time in the barrier zone |d| > d_th d_scale, how often the command turned the
-  way the operator asked (omega > 0 under Left), lane departures.
+  way the operator asked (omega > 0 under Left; 0 does not count), lane departures, and the
+  true heading when the operator lets go of Left.
 - **The lap** (``lap``): the paper's lap and schedule with the full-lap preset. Per H: the
   (d, phi) statistics, laps, in-lane fraction, and the signed d and omega within ``window`` m
   before and after each curve entry, to see whether the look-ahead anticipates a curve (the
   state (d, phi) has no preview of the road, so it cannot).
 
 Outputs: ``metrics.json`` (per scenario, variant and H: every metric as mean, std and the
-per-seed list), ``summary.txt``, ``traces.npz`` (per run: time, true d and phi, command, road
-progress), ``turn.png`` and ``lap.png``.
+per-seed list), ``summary.txt``, ``traces.npz`` (per run ``{turn_<weights>|lap}_H<H>_seed<N>_``
++ ``time, d_true, phi_true, chosen_v, chosen_omega, s``, and for the turn ``path_d`` per
+0.01 s sub-step), ``turn.png`` and ``lap.png``.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ WEIGHTS: tuple[tuple[str, dict[str, float]], ...] = (
 )
 #: The per-run metrics of the rejected turn (metrics.json, ``turn``).
 TURN_KEYS: tuple[str, ...] = ("max_abs_d_m", "mean_abs_d_m", "min_margin_m", "barrier_time_s",
-                              "turn_agreement", "lane_departures")
+                              "turn_agreement", "lane_departures", "phi_release_rad")
 #: The per-run metrics of the lap (metrics.json, ``lap``).
 LAP_KEYS: tuple[str, ...] = (
     "d_mean", "d_std", "phi_std", "d_true_mean", "d_true_std", "phi_true_std",
@@ -145,9 +147,10 @@ def curve_offsets(track: Track, s: FloatArray) -> FloatArray:
     return np.asarray(rel[np.arange(len(s)), np.argmin(np.abs(rel), axis=1)], dtype=np.float64)
 
 
-def _turn_metrics(r: RunResult, zone: float) -> dict[str, Any]:
+def _turn_metrics(r: RunResult, zone: float, hold: float) -> dict[str, Any]:
     """The rejected turn's metrics of one run (``TURN_KEYS``)."""
     a = r.arrays
+    release = min(int(np.searchsorted(a["time"], hold - 1e-9)), len(r) - 1)
     half = r.track.lane_width / 2
     abs_d = np.abs(r.path_d)
     asked = a["preference"]
@@ -160,7 +163,8 @@ def _turn_metrics(r: RunResult, zone: float) -> dict[str, Any]:
             "min_margin_m": float(half - abs_d.max()),
             "barrier_time_s": float(np.mean(abs_d > zone) * r.duration),
             "turn_agreement": agree,
-            "lane_departures": int(compute_metrics(r)["lane_departures"])}
+            "lane_departures": int(compute_metrics(r)["lane_departures"]),
+            "phi_release_rad": float(a["phi_true"][release])}
 
 
 def _lap_metrics(r: RunResult, window: float) -> dict[str, Any]:
@@ -215,11 +219,12 @@ def _profile(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _trace(r: RunResult) -> dict[str, FloatArray]:
+def _trace(r: RunResult, fine: bool) -> dict[str, FloatArray]:
+    """The arrays of a run kept in traces.npz (per step; ``path_d`` per sub-step if ``fine``)."""
     a = r.arrays
-    return {"time": a["time"], "d_true": a["d_true"], "phi_true": a["phi_true"],
-            "chosen_v": a["chosen_v"], "chosen_omega": a["chosen_omega"], "s": a["s"],
-            "path_d": r.path_d}
+    keep = {"time": a["time"], "d_true": a["d_true"], "phi_true": a["phi_true"],
+            "chosen_v": a["chosen_v"], "chosen_omega": a["chosen_omega"], "s": a["s"]}
+    return {**keep, "path_d": r.path_d} if fine else keep
 
 
 def run_horizon(spec: HorizonSpec, out: str | Path, progress: bool = True) -> dict[str, Any]:
@@ -246,9 +251,9 @@ def run_horizon(spec: HorizonSpec, out: str | Path, progress: bool = True) -> di
                 for seed in spec.seeds:
                     r = run_experiment(ctrl, sched_turn, kind="straight",
                                        duration=spec.turn_duration, seed=seed, testbed=tb_turn)
-                    rows.append(_turn_metrics(r, zone))
+                    rows.append(_turn_metrics(r, zone, spec.turn_hold))
                     traces.update({f"turn_{name}_H{H}_seed{seed}_{k}": v
-                                   for k, v in _trace(r).items()})
+                                   for k, v in _trace(r, True).items()})
                     bar.update(1)
                 turn[name][str(H)] = rows
             ctrl = Controller(load_preset(spec.lap_preset, horizon=H,
@@ -258,7 +263,8 @@ def run_horizon(spec: HorizonSpec, out: str | Path, progress: bool = True) -> di
                 r = run_experiment(ctrl, sched_lap, kind="lap", duration=spec.lap_duration,
                                    seed=seed, testbed=tb_lap)
                 rows.append(_lap_metrics(r, spec.window))
-                traces.update({f"lap_H{H}_seed{seed}_{k}": v for k, v in _trace(r).items()})
+                traces.update({f"lap_H{H}_seed{seed}_{k}": v
+                               for k, v in _trace(r, False).items()})
                 bar.update(1)
             lap[str(H)] = rows
     loop = Track.loop(tb_lap.geometry)
@@ -308,7 +314,8 @@ def describe(metrics: Mapping[str, Any], out: Path) -> str:
              f"{n} seeds; barrier zone |d| > {t['barrier_zone_m'] * 100:.1f} cm, lane edge "
              f"{t['lane_half_width_m'] * 100:.1f} cm",
              f"{'weights':<8} {'H':>3} {'max |d| [cm]':>13} {'mean |d| [cm]':>13} "
-             f"{'min margin':>10} {'zone [s]':>11} {'turned left':>13} {'departures':>10}"]
+             f"{'min margin':>10} {'zone [s]':>11} {'turned left':>13} {'departures':>10} "
+             f"{'phi at release':>15}"]
     for name, per_h in t["variants"].items():
         for h, s in per_h.items():
             dep = int(sum(s["lane_departures"]["per_seed"]))
@@ -317,7 +324,7 @@ def describe(metrics: Mapping[str, Any], out: Path) -> str:
                 f"{name:<8} {h:>3} {_fmt(s['max_abs_d_m'], 100):>13} "
                 f"{_fmt(s['mean_abs_d_m'], 100):>13} {margins.min() * 100:>7.1f} cm "
                 f"{_fmt(s['barrier_time_s'], 1, 2):>11} {_fmt(s['turn_agreement'], 100, 0):>11} % "
-                f"{dep:>10}")
+                f"{dep:>10} {_fmt(s['phi_release_rad'], 1, 2, True):>15}")
     lines += ["", f"lap: scenario {lp['schedule']}, {lp['duration_s']:g} s, preset "
               f"{lp['preset']}, {n} seeds; true d and phi; d and omega within "
               f"{lp['window_m']:g} m before / after each curve entry",
