@@ -306,7 +306,7 @@ class LaneFollowingEnv(gym.Env):
         cv2.imshow(self.WINDOW_NAME, cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
         self._window = True
         wait = self._shown_at + 1.0 / float(self.metadata["render_fps"]) - time.perf_counter()
-        cv2.waitKey(max(1, round(1e3 * wait)))  # also lets the window draw
+        cv2.waitKey(round(max(1.0, 1e3 * wait)))  # also lets the window draw
         self._shown_at = time.perf_counter()
 
     # ------------------------------------------------------------------ helpers
