@@ -24,7 +24,7 @@
   - ``"camera"`` (default): the onboard camera view (640 x 480 for the default calibration).
     With a ``camera`` it is the frame the observation was rendered from (the camera's BGR
     image as RGB); without, ``fepilot.sim.camera.Camera(effects=Effects.none())`` renders
-    the robot's pose (built at the first frame: about 2 s for its rays and texture).
+    the robot's pose (built at the first frame: 1-2 s for its rays and texture).
   - ``"map"``: the track from above (the camera's ``build_texture`` at ``MAP_RESOLUTION``
     m per pixel, ``MAP_MARGIN`` m of floor around the track's bounds, its size padded to
     multiples of 16 pixels), the robot as a red triangle pointing along its heading and its
