@@ -106,3 +106,48 @@ def test_narrow_viewport_has_no_horizontal_overflow(serve, browser):
     assert overflow <= 0
     assert errors == []
     page.close()
+
+
+def test_console_lists_pooled_operators_and_the_veto(serve, browser):
+    """--operators shared: two named link operators and the console session are pooled; the
+    console lists each with preference, trust and weight, shows q(u|x), and names a veto."""
+    import json
+
+    from tests.support import connect
+
+    s = serve(operators="shared", timeout_s=3.0)
+    page, errors = open_page(browser, s.url, 1440, 1000)
+    page.wait_for_function("document.getElementById('chip-link').textContent === 'connected'")
+    a, b = connect(s.system.link.port), connect(s.system.link.port)
+    try:
+        def send(sock, pref: str, name: str) -> None:
+            sock.sendall((json.dumps({"preference": pref, "operator": name}) + "\n").encode())
+
+        for _ in range(3):
+            send(a, "F", "ana")
+            send(b, "L", "ben")
+            page.wait_for_timeout(300)
+        page.keyboard.press("KeyD")  # the console session: a third operator, Right
+        page.wait_for_function(
+            "document.querySelectorAll('#operators-body tr[data-operator]').length === 3")
+        st = api_state(s)
+        names = {o["name"] for o in st["operators"]}
+        assert {"ana", "ben"} <= names and len(names) == 3
+        assert abs(sum(o["weight"] for o in st["operators"]) - 1.0) < 1e-9
+        assert len(st["q"]) == len(st["probs"]) > 0 and abs(sum(st["q"]) - 1) < 1e-3
+        rows = page.locator("#operators-body tr[data-operator='ben'] td").all_text_contents()
+        assert "Left" in rows[1] and rows[4].strip() == "0.33"
+        assert page.locator("#q-max").text_content().startswith("max q =")
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "console-operators.png"), full_page=True)
+        send(b, "S", "ben")  # a veto from anyone
+        assert wait_until(lambda: api_state(s)["veto"] == ["ben"])
+        assert wait_until(lambda: api_state(s)["chosen"] == {"v": 0.0, "omega": 0.0})
+        page.wait_for_function(
+            "document.getElementById('chip-driver').textContent.includes('Stop veto by ben')")
+        assert page.locator("#operators-body tr.veto").count() == 1
+    finally:
+        a.close()
+        b.close()
+    assert errors == []
+    page.close()

@@ -41,7 +41,13 @@ function hexA(hex, a) {
 
 // ---------------------------------------------------------------------- policy heat map
 function drawPolicy() {
-  const { ctx, w, h } = fit($("policy"));
+  drawGrid("policy", state && state.probs, "policy-max", "\u03c0");
+  drawGrid("qgrid", state && state.q, "q-max", "q");
+}
+
+// a probability over the action grid as a heat map, with u_ref (ring) and the command (square)
+function drawGrid(canvasId, values, maxId, symbol) {
+  const { ctx, w, h } = fit($(canvasId));
   ctx.clearRect(0, 0, w, h);
   if (!config) return;
   const vs = config.v_values, ws = config.omega_values;
@@ -59,14 +65,14 @@ function drawPolicy() {
   pc.strokeStyle = "#21262d"; pc.beginPath(); pc.moveTo(0, 6); pc.lineTo(6, 0); pc.stroke();
   ctx.fillStyle = ctx.createPattern(pat, "repeat");
   ctx.fillRect(m.l, m.t, pw, ph);
-  const probs = state && state.probs && state.probs.length === config.actions.length ? state.probs : null;
+  const probs = values && values.length === config.actions.length ? values : null;
   const pmax = probs ? Math.max(...probs, 1e-12) : 1;
   config.actions.forEach(([v, om], k) => {
     const i = row(v), j = col(om);
     ctx.fillStyle = probs ? plasma(probs[k] / pmax) : "#21262d";
     ctx.fillRect(cx(j) + 0.5, cy(i) + 0.5, cw - 1, ch - 1);
   });
-  $("policy-max").textContent = probs ? `max \u03c0 = ${pmax.toFixed(3)}` : "max \u2014";
+  $(maxId).textContent = probs ? `max ${symbol} = ${pmax.toFixed(3)}` : "max \u2014";
   // axes
   ctx.fillStyle = "#8b949e";
   ctx.font = "11px ui-monospace, DejaVu Sans Mono, monospace";
@@ -254,7 +260,9 @@ function renderText() {
   $("pref-value").style.color = info.color;
   $("pref-big").style.borderTopColor = info.color;
   $("pref-big").dataset.pref = state.preference;
-  const reason = state.safe ? `safe mode (${state.reason})` : `driver ${state.driver || ""}`;
+  const reason = state.safe ? `safe mode (${state.reason})`
+    : state.operator_mode === "shared" ? `pooled: ${(state.operators || []).length} operators`
+    : `driver ${state.driver || ""}`;
   $("pref-reason").textContent = reason;
   $("cam-pref").textContent = `${info.glyph}  ${info.label}`;
   $("cam-pref").style.borderLeftColor = info.color;
@@ -275,12 +283,52 @@ function renderText() {
   else if (!state.running) setChip("chip-run", "run ended \u2014 robot stopped", "bad");
   else if (state.paused) setChip("chip-run", "paused", "warn");
   else setChip("chip-run", "running", "ok");
+  const nops = (state.operators || []).length;
   if (state.safe) setChip("chip-driver", `no driver \u2014 ${state.reason}`, "warn");
+  else if ((state.veto || []).length) setChip("chip-driver", `Stop veto by ${state.veto.join(", ")}`, "bad");
+  else if (state.operator_mode === "shared") setChip("chip-driver", `${nops} operator${nops === 1 ? "" : "s"} pooled`, "ok");
   else setChip("chip-driver", `driver ${state.driver}`, "ok");
+  renderOperators();
   const pause = $("btn-pause");
   pause.firstChild.textContent = state.paused ? "Resume" : "Pause";
   pause.classList.toggle("active", !!state.paused);
   document.querySelectorAll(".pref-btn").forEach((b) => b.classList.toggle("active", b.dataset.pref === state.preference));
+}
+
+function renderOperators() {
+  const ops = state.operators || [];
+  const veto = new Set(state.veto || []);
+  const body = $("operators-body");
+  body.replaceChildren();
+  if (!ops.length) {
+    const tr = document.createElement("tr");
+    tr.innerHTML = `<td colspan="6" class="muted">nobody \u2014 ${state.safe ? "safe mode" : "agent alone"}</td>`;
+    body.appendChild(tr);
+  }
+  for (const o of ops) {
+    const tr = document.createElement("tr");
+    tr.dataset.operator = o.name;
+    if (veto.has(o.name)) tr.className = "veto";
+    const info = prefInfo(o.preference);
+    const cells = [o.name, `${info.glyph} ${info.label}${veto.has(o.name) ? " (veto)" : ""}`,
+      fmt(o.sigma_v, 3), fmt(o.sigma_omega, 2), null, `${fmt(o.age_s, 1)} s ago`];
+    cells.forEach((text, k) => {
+      const td = document.createElement("td");
+      if (k === 4) {
+        const bar = document.createElement("span");
+        bar.className = "wbar";
+        bar.style.width = `${Math.round(60 * (o.weight || 0))}px`;
+        td.append(bar, document.createTextNode(fmt(o.weight, 2)));
+      } else td.textContent = text;
+      if (k === 1) td.style.color = info.color;
+      tr.appendChild(td);
+    });
+    body.appendChild(tr);
+  }
+  const mode = state.operator_mode || "single";
+  $("operators-info").textContent = mode === "shared"
+    ? `shared \u00b7 ${state.pooling || "geometric"} pooling \u00b7 trust ${state.trust || "fixed"}`
+    : `single driver \u00b7 trust ${state.trust || "fixed"}`;
 }
 
 function toast(text) {
