@@ -174,7 +174,7 @@ def test_very_long_line_is_bounded(served: Served) -> None:
 
 def test_flood_of_bytes(served: Served) -> None:
     inbox, server = served
-    s = connect(server.port)
+    s = connect(server.port, timeout=60.0)  # 4 MB through a busy 2-core machine
     rng = np.random.default_rng(1)
     payload = rng.choice(np.frombuffer(b"FLRS", dtype=np.uint8), 4_000_000).tobytes() + b"L"
     s.sendall(payload)

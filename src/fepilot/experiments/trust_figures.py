@@ -105,8 +105,8 @@ def plot_agreement(metrics: dict[str, Any], title: str, path: Path) -> Path:
 
 def write_variant(results: Sequence[RunResult], metrics: dict[str, Any], folder: Path) -> None:
     """trust.png, lane_pose.png and agreement.png of one variant."""
-    head = (f"trust {metrics['trust']}, {metrics['pooling']} pooling, {len(results)} seeds of "
-            f"{metrics['duration_s']:.0f} s")
+    head = (f"{metrics['variant']}: trust {metrics['trust']}, {metrics['pooling']} pooling, "
+            f"{len(results)} seeds of {metrics['duration_s']:.0f} s")
     plot_trust(results, head, folder / "trust.png")
     plot_lane_pose(results, head + f": {metrics['total_lane_departures']} lane departures, "
                    f"min margin {100 * metrics['min_margin_m']:.1f} cm", folder / "lane_pose.png")
@@ -114,16 +114,16 @@ def write_variant(results: Sequence[RunResult], metrics: dict[str, Any], folder:
 
 
 def plot_comparison(variants: dict[str, dict[str, Any]], path: Path) -> Path:
-    """Fixed vs learned trust: weight and sigma_omega at the end and the share of steps turning
-    their way, per operator; the minimum margin and the lane departures."""
-    fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), constrained_layout=True)
+    """Fixed vs learned trust: weight and sigma_omega at the end and the turn rate their way
+    while they ask to turn, per operator; the minimum margin and the lane departures."""
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.0), constrained_layout=True)
     names = list(variants)
     ops = list(next(iter(variants.values()))["operators"])
     x = np.arange(len(names))
     for ax, key, label, scale in (
             (axes[0], "weight_end", "pooling weight at the end", 1.0),
             (axes[1], "sigma_omega_end", "sigma_omega at the end [rad/s]", 1.0),
-            (axes[2], "direction", "steps turning the operator's way [%]", 100.0)):
+            (axes[2], "pull", "turn rate their way while they ask to turn [rad/s]", 1.0)):
         for j, op in enumerate(ops):
             vals = [scale * (variants[v]["operators"][op][key] or 0.0) for v in names]
             err = [scale * (variants[v]["operators"][op][f"{key}_std"] or 0.0) for v in names]
@@ -137,10 +137,11 @@ def plot_comparison(variants: dict[str, dict[str, Any]], path: Path) -> Path:
     axes[3].bar(names, margins, color="#0984e3")
     for i, v in enumerate(names):
         m = variants[v]
-        axes[3].annotate(f"{m['total_lane_departures']} departures\nin {m['runs']} runs",
+        axes[3].annotate(f"{m['total_lane_departures']} dep.\n{m['runs_with_departure']}/"
+                         f"{m['runs']} runs",
                          (i, max(margins[i], 0.0)), ha="center", va="bottom", fontsize=9)
     axes[3].axhline(0, color="k", lw=1)
-    axes[3].set_ylim(min(0.0, min(margins)) - 0.5, max(margins) * 1.35 + 0.5)
+    axes[3].set_ylim(min(0.0, min(margins)) * 1.2 - 0.5, max(margins) * 1.45 + 0.5)
     axes[3].set_title("minimum margin to the lane edge [cm]", fontsize=10)
     axes[3].grid(alpha=0.3, axis="y")
     fig.suptitle("A cooperative and an adversarial operator pooled on the lap: fixed vs learned "
