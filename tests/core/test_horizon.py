@@ -58,3 +58,36 @@ def test_a_trap_state_is_avoided_with_look_ahead() -> None:
     _, l1 = backward_recursion(log_q, loss, index, weight, 1)
     _, l3 = backward_recursion(log_q, loss, index, weight, 3)
     assert np.argmin(l1[0]) == 1 and np.argmin(l3[0]) == 0
+
+
+def _plain_varying(log_q, loss, index, weight):
+    """Plain Python, stage k with its own arrays, from the last stage back."""
+    H, S, M = len(loss), len(loss[0]), len(loss[0][0])
+    V = [0.0] * S
+    total = None
+    for k in reversed(range(H)):
+        total = [[loss[k][s][m] + sum(weight[k][s][m][j] * V[index[k][s][m][j]]
+                                      for j in range(len(index[k][s][m]))) for m in range(M)]
+                 for s in range(S)]
+        V = [-math.log(sum(math.exp(log_q[k][s][m] - total[s][m]) for m in range(M)))
+             for s in range(S)]
+    return V, total
+
+
+def test_time_varying_stages_match_a_plain_recursion() -> None:
+    """Stage k = 0..H-1 with its own log q, loss and transition (a road that changes ahead)."""
+    rng = np.random.default_rng(3)
+    H, S, M, K = 4, 5, 3, 2
+    log_q = np.log(rng.dirichlet(np.ones(M), size=(H, S)))
+    loss = rng.uniform(0, 2, (H, S, M))
+    index = rng.integers(0, S, (H, S, M, K))
+    weight = rng.dirichlet(np.ones(K), size=(H, S, M))
+    V, total = backward_recursion(log_q, loss, index, weight, H)
+    V_ref, total_ref = _plain_varying(log_q.tolist(), loss.tolist(), index.tolist(),
+                                      weight.tolist())
+    np.testing.assert_allclose(V, V_ref, rtol=1e-12)
+    np.testing.assert_allclose(total, total_ref, rtol=1e-12)
+    same = backward_recursion(log_q[0], loss[0], index[0], weight[0], H)  # one stage repeated
+    rep = backward_recursion(np.stack([log_q[0]] * H), np.stack([loss[0]] * H),
+                             np.stack([index[0]] * H), np.stack([weight[0]] * H), H)
+    np.testing.assert_allclose(same[0], rep[0], rtol=1e-12)

@@ -84,6 +84,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--horizons", default="1,3,10", metavar="H,H,...",
                    help="horizon only: the look-ahead H of each compared controller "
                    "(default 1,3,10; 1 = the paper)")
+    p.add_argument("--preview", action="store_true",
+                   help="horizon only: drive the lap with the curvature preview (the road's "
+                   "curvature in the model and ahead in the look-ahead; docs/horizon.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_learning_arguments(p)
     p.set_defaults(func=run)
@@ -198,6 +201,7 @@ def _horizon(args: argparse.Namespace) -> int:
     if n < 1:
         raise ValueError(f"--runs must be >= 1, got {n}")
     spec = HorizonSpec(horizons=horizons, seeds=tuple(range(args.seed, args.seed + n)),
-                       lap_duration=60.0 if args.duration is None else args.duration)
+                       lap_duration=60.0 if args.duration is None else args.duration,
+                       preview=args.preview)
     print(run_horizon(spec, args.out or "runs/horizon", progress=not args.quiet)["text"])
     return 0

@@ -33,12 +33,14 @@ def backward_recursion(log_q: ArrayLike, loss: ArrayLike, index: ArrayLike, weig
 
     Parameters
     ----------
-    log_q : array (S, M) or (M,)
-        log q(u|x) on the grid.
-    loss : array (S, M)
-        The stage loss l(x, u).
-    index, weight : arrays (S, M, K)
-        E_p[V(X')] = sum_k weight[s, m, k] V[index[s, m, k]] (weights sum to one).
+    log_q : array (S, M) or (M,), or (horizon, S, M)
+        log q(u|x) on the grid (per stage when the leading axis is given).
+    loss : array (S, M), or (horizon, S, M)
+        The stage loss l(x, u); with a leading axis, stage k = 0..H-1 uses ``loss[k]`` (a
+        time-varying problem: e.g. the road's curvature ahead).
+    index, weight : arrays (S, M, K), or (horizon, S, M, K)
+        E_p[V(X')] = sum_k weight[s, m, k] V[index[s, m, k]] (weights sum to one), per stage
+        with the leading axis.
     horizon : int
         H >= 1; H = 1 is the paper's one-step policy (V_1 = 0).
 
@@ -51,17 +53,26 @@ def backward_recursion(log_q: ArrayLike, loss: ArrayLike, index: ArrayLike, weig
     """
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
-    lq = np.asarray(log_q, dtype=np.float64)
     stage = np.asarray(loss, dtype=np.float64)
     idx = np.asarray(index)
     w = np.asarray(weight, dtype=np.float64)
-    S, M = stage.shape
-    if idx.shape[:2] != (S, M) or w.shape != idx.shape:
-        raise ValueError(f"index and weight must be ({S}, {M}, K), got {idx.shape}, {w.shape}")
-    lq = np.broadcast_to(lq, (S, M))
+    stage = np.broadcast_to(stage, (horizon, *stage.shape)) if stage.ndim == 2 else stage
+    if idx.ndim == 3:
+        idx = np.broadcast_to(idx, (horizon, *idx.shape))
+        w = np.broadcast_to(w, (horizon, *w.shape))
+    if stage.ndim != 3 or stage.shape[0] != horizon:
+        raise ValueError(f"loss must be (S, M) or ({horizon}, S, M), got {stage.shape}")
+    _, S, M = stage.shape
+    if idx.shape[:3] != (horizon, S, M) or w.shape != idx.shape:
+        raise ValueError(f"index and weight must be ({S}, {M}, K) or ({horizon}, {S}, {M}, K), "
+                         f"got {idx.shape}, {w.shape}")
+    lq = np.asarray(log_q, dtype=np.float64)
+    lq = np.broadcast_to(lq, (horizon, S, M)) if lq.ndim < 3 else lq
+    if lq.shape != (horizon, S, M):
+        raise ValueError(f"log_q must be (M,), (S, M) or ({horizon}, S, M), got {lq.shape}")
     V = np.zeros(S)
-    total = stage
-    for _ in range(horizon):  # a loop over the horizon, not over states or actions
-        total = stage + np.sum(w * V[idx], axis=-1)  # l + E_p[V_{k+1}(X')] (Eq. backward)
-        V = -logsumexp(lq - total)  # V_k = -log sum_u q exp(-l_k) (Eq. backward)
+    total = stage[0]
+    for k in range(horizon - 1, -1, -1):  # a loop over the horizon, not over states or actions
+        total = stage[k] + np.sum(w[k] * V[idx[k]], axis=-1)  # l_k + E_p[V_{k+1}] (Eq. backward)
+        V = -logsumexp(lq[k] - total)  # V_k = -log sum_u q exp(-l_k) (Eq. backward)
     return np.asarray(V, dtype=np.float64), np.asarray(total, dtype=np.float64)

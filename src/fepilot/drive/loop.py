@@ -290,6 +290,7 @@ class DriveLoop:
         self._pose: tuple[float, float] | None = None
         self._t_pose: float | None = None
         self._kappa = 0.0
+        self._kappa_ahead: tuple[float, ...] = ()
         self._fresh = False  # a pose arrived since the last step
         self._unknown = False
         self._t0 = self._clock()
@@ -332,11 +333,12 @@ class DriveLoop:
         return max(0.0, self._wall0 + (self._now(now) - self._t0))
 
     def on_lane_pose(self, d: float, phi: float, now: float | None = None,
-                     kappa: float = math.nan) -> bool:
+                     kappa: float = math.nan, kappa_ahead: tuple[float, ...] = ()) -> bool:
         """A lane pose arrived; returns False (and ignores it) unless it is finite and plausible.
 
         ``kappa`` is the road curvature at the robot (1/m) when the pose source knows it (a
-        map, the camera estimator's road shape); NaN when it does not.
+        map, the camera estimator's road shape); NaN when it does not. ``kappa_ahead`` is its
+        preview at the next control steps' stations (empty when unknown).
         """
         t = self._now(now)
         ok = (abs(float(d)) <= self.config.d_limit_m  # False for NaN too
@@ -346,6 +348,8 @@ class DriveLoop:
                 self._pose = (float(d), float(phi))
                 self._t_pose = t
                 self._kappa = float(kappa) if math.isfinite(kappa) else 0.0
+                self._kappa_ahead = tuple(float(k) if math.isfinite(k) else 0.0
+                                          for k in kappa_ahead)
                 self._unknown = False
                 self._fresh = True
                 self.poses_accepted += 1
@@ -405,13 +409,13 @@ class DriveLoop:
         pref, ops, veto = self._preference(t)
         with self._lock:
             pose, t_pose, unknown, fresh = self._pose, self._t_pose, self._unknown, self._fresh
-            kappa = self._kappa
+            kappa, ahead = self._kappa, self._kappa_ahead
             self._fresh = False
             k = self._steps
             self._steps += 1
         age = None if t_pose is None else t - t_pose
-        ctx = (EnvContext(u_hist=self._u_hist, kappa=kappa) if self.controller.learnable
-               else None)
+        ctx = (EnvContext(u_hist=self._u_hist, kappa=kappa, kappa_ahead=ahead)
+               if self.controller.learnable or self.controller.params.preview else None)
         learned = False
         states: tuple[OperatorState, ...] = ()
         log_q: NDArray[np.float64] | None = None

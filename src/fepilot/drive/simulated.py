@@ -56,7 +56,8 @@ class SimulatedRobot:
         now = None if real_time else t
         if math.isfinite(d) and math.isfinite(phi):
             kappa = getattr(self.sensor, "kappa", math.nan)
-            return loop.on_lane_pose(d, phi, now=now, kappa=kappa)
+            ahead = getattr(self.sensor, "kappa_ahead", ())
+            return loop.on_lane_pose(d, phi, now=now, kappa=kappa, kappa_ahead=ahead)
         loop.on_pose_unknown(now=now)
         return False
 

@@ -112,7 +112,7 @@ def run_campaign(spec: CampaignSpec) -> CampaignReport:
     bar = tqdm(seeds, desc=f"{spec.kind} runs", unit="run",
                disable=not spec.progress or spec.runs == 1)
     for i, seed in enumerate(bar):
-        sensor = make_sensor(spec.perception, noise=testbed.sensing)
+        sensor = make_sensor(spec.perception, noise=testbed.sensing, params=params)
         # every run starts from the same environment model (the prior or the loaded posterior)
         controller = Controller(params, environment_model=environment_model(
             params.dt, spec.learn, spec.env_model))

@@ -59,6 +59,7 @@ LAP_KEYS: tuple[str, ...] = (
     "d_mean", "d_std", "phi_std", "d_true_mean", "d_true_std", "phi_true_std",
     "max_abs_d_true", "laps", "in_lane_fraction", "lane_departures", "curve_entries",
     "d_before_curve_m", "d_in_curve_m", "omega_before_curve", "omega_in_curve",
+    "v_before_curve", "v_in_curve",
 )
 #: Bin edges (m, from a curve entry, negative before it) of the d and omega profiles.
 PROFILE_EDGES: FloatArray = np.round(np.linspace(-0.5, 0.5, 21), 6)
@@ -86,6 +87,9 @@ class HorizonSpec:
         Grid points per axis of the cost-to-go (``RoverParams.horizon_grid``).
     window : float
         Length before and after a curve entry whose signed d and omega are averaged, m.
+    preview : bool
+        Drive the lap with the curvature preview (``RoverParams.preview``: the road's
+        curvature in the environment model, and ahead in the look-ahead; docs/horizon.md).
     """
 
     horizons: tuple[int, ...] = (1, 3, 10)
@@ -98,6 +102,7 @@ class HorizonSpec:
     lap_preset: str = "full_lap"
     horizon_grid: int = 41
     window: float = 0.25
+    preview: bool = False
 
     def __post_init__(self) -> None:
         if not self.horizons or any(h < 1 for h in self.horizons) or len(
@@ -174,7 +179,7 @@ def _lap_metrics(r: RunResult, window: float) -> dict[str, Any]:
     rel = curve_offsets(r.track, a["s"])
     before = (rel >= -window) & (rel < 0)
     inside = (rel >= 0) & (rel < window)
-    d, w = a["d_true"], a["chosen_omega"]
+    d, w, v = a["d_true"], a["chosen_omega"], a["chosen_v"]
 
     def mean(x: FloatArray, mask: NDArray[np.bool_]) -> float | None:
         return float(np.mean(x[mask])) if np.any(mask) else None
@@ -191,7 +196,8 @@ def _lap_metrics(r: RunResult, window: float) -> dict[str, Any]:
     row: dict[str, Any] = {"seed": r.seed, **{k: m[k] for k in LAP_KEYS if k in m}}
     row.update(curve_entries=entries, d_before_curve_m=mean(d, before),
                d_in_curve_m=mean(d, inside), omega_before_curve=mean(w, before),
-               omega_in_curve=mean(w, inside))
+               omega_in_curve=mean(w, inside), v_before_curve=mean(v, before),
+               v_in_curve=mean(v, inside))
     row["profile"] = {"d_m": d_prof.tolist(), "omega": w_prof.tolist()}
     return row
 
@@ -257,7 +263,8 @@ def run_horizon(spec: HorizonSpec, out: str | Path, progress: bool = True) -> di
                     bar.update(1)
                 turn[name][str(H)] = rows
             ctrl = Controller(load_preset(spec.lap_preset, horizon=H,
-                                          horizon_grid=spec.horizon_grid))
+                                          horizon_grid=spec.horizon_grid,
+                                          preview=spec.preview))
             rows = []
             for seed in spec.seeds:
                 r = run_experiment(ctrl, sched_lap, kind="lap", duration=spec.lap_duration,
@@ -280,7 +287,7 @@ def run_horizon(spec: HorizonSpec, out: str | Path, progress: bool = True) -> di
                          for name, per_h in turn.items()},
         },
         "lap": {
-            "preset": spec.lap_preset, "schedule": sched_lap.name,
+            "preset": spec.lap_preset, "schedule": sched_lap.name, "preview": spec.preview,
             "duration_s": spec.lap_duration, "window_m": spec.window,
             "curve_entries_s_m": loop.s0[loop.k != 0.0].tolist(),
             "horizons": {h: {**_summary(rows, LAP_KEYS), "profile": _profile(rows)}
@@ -326,11 +333,12 @@ def describe(metrics: Mapping[str, Any], out: Path) -> str:
                 f"{_fmt(s['barrier_time_s'], 1, 2):>11} {_fmt(s['turn_agreement'], 100, 0):>11} % "
                 f"{dep:>10} {_fmt(s['phi_release_rad'], 1, 2, True):>15}")
     lines += ["", f"lap: scenario {lp['schedule']}, {lp['duration_s']:g} s, preset "
-              f"{lp['preset']}, {n} seeds; true d and phi; d and omega within "
+              f"{lp['preset']}, {n} seeds, curvature preview "
+              f"{'on' if lp.get('preview') else 'off'}; true d and phi; d, omega and v within "
               f"{lp['window_m']:g} m before / after each curve entry",
               f"{'H':>3} {'d mean [cm]':>13} {'d std [cm]':>11} {'phi std':>13} {'laps':>11} "
               f"{'in lane':>8} {'d before [cm]':>13} {'d in [cm]':>13} {'omega before':>13} "
-              f"{'omega in':>13}"]
+              f"{'omega in':>13} {'v before':>13} {'v in':>13}"]
     for h, s in lp["horizons"].items():
         lines.append(
             f"{h:>3} {_fmt(s['d_true_mean'], 100, 2, True):>13} "
@@ -339,7 +347,8 @@ def describe(metrics: Mapping[str, Any], out: Path) -> str:
             f"{_fmt(s['d_before_curve_m'], 100, 2, True):>13} "
             f"{_fmt(s['d_in_curve_m'], 100, 2, True):>13} "
             f"{_fmt(s['omega_before_curve'], 1, 2, True):>13} "
-            f"{_fmt(s['omega_in_curve'], 1, 2, True):>13}")
+            f"{_fmt(s['omega_in_curve'], 1, 2, True):>13} "
+            f"{_fmt(s['v_before_curve'], 1, 3):>13} {_fmt(s['v_in_curve'], 1, 3):>13}")
     lines.append(f"outputs in {out}/: metrics.json, summary.txt, traces.npz, turn.png, lap.png")
     return "\n".join(lines)
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from fepilot.drive.config import DriveConfig, SafeReaction
 from fepilot.drive.loop import DriveLoop, ScheduledPreferences, ScheduledTeam
 from fepilot.drive.simulated import SimulatedRobot
-from fepilot.experiments.sensors import LaneSensor, TruthSensor
+from fepilot.experiments.sensors import LaneSensor, make_sensor
 from fepilot.human.scripted import Schedule
 from fepilot.rover.controller import Controller, RoverPolicy
 from fepilot.rover.env_model import LearnedLaneModel
@@ -164,7 +164,8 @@ def run_experiment(
     testbed : Testbed, optional
         Default: ``Testbed()`` (a little sensing and actuation noise).
     sensor : LaneSensor, optional
-        Default: ``TruthSensor(testbed.sensing)``.
+        Default: the truth sensor with ``testbed.sensing`` (and the curvature preview with
+        ``preview``).
     track : Track, optional
         Default: ``testbed.track(kind, ...)``.
     safe : SafeReaction, optional
@@ -191,7 +192,7 @@ def run_experiment(
         raise ValueError(f"vehicle period {tb.vehicle.period} s differs from the controller's "
                          f"dt {p.dt} s")
     trk = track or tb.track(kind, duration, p.v_max)
-    sen = sensor or TruthSensor(tb.sensing)
+    sen = sensor or make_sensor("truth", noise=tb.sensing, params=p)
     sen.reset()
     react = safe or SafeReaction()
     rng = np.random.default_rng(seed)

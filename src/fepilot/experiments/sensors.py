@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from fepilot.rover.lookahead import preview_distances
 from fepilot.sim.sensors import LaneSensor, TruthSensor
 from fepilot.sim.vehicle import SensingNoise
 
@@ -36,8 +37,13 @@ def perception_names() -> list[str]:
     return sorted(_FACTORIES)
 
 
-def make_sensor(name: str, noise: SensingNoise | None = None, **kwargs: Any) -> LaneSensor:
-    """Build the sensor registered as ``name``."""
+def make_sensor(name: str, noise: SensingNoise | None = None, params: Any = None,
+                **kwargs: Any) -> LaneSensor:
+    """Build the sensor registered as ``name``; with the controller's ``params`` and their
+    ``preview``, the truth sensor reports the road's curvature ahead where the look-ahead's
+    stages start (a map's preview, docs/horizon.md)."""
     if name not in _FACTORIES:
         raise ValueError(f"unknown perception {name!r}; available: {', '.join(sorted(_FACTORIES))}")
+    if name == "truth" and params is not None and getattr(params, "preview", False):
+        kwargs.setdefault("preview", preview_distances(params.horizon, params.v_ref, params.dt))
     return _FACTORIES[name](noise=noise, **kwargs)

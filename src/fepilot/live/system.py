@@ -113,7 +113,7 @@ class LiveSystem:
         self._sense_rng, act_rng, self._policy_rng = rng.spawn(3)
         self.start_pose = self.track.pose_at(0.0, tb.start_d, tb.start_phi)
         self.vehicle = Vehicle(self.testbed.vehicle, self.start_pose, act_rng)
-        sensor = make_sensor(config.perception, noise=self.testbed.sensing)
+        sensor = make_sensor(config.perception, noise=self.testbed.sensing, params=p)
         self.robot = SimulatedRobot(self.track, self.vehicle, sensor, self._sense_rng)
         self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode,
                                      operators=config.operators)

@@ -114,10 +114,14 @@ class EnvContext:
         command is one period of history. Stored as a tuple of (v, omega) tuples.
     kappa : float
         Road curvature at the robot, 1/m (positive to the left); NaN (unknown) is read as 0.
+    kappa_ahead : tuple of float
+        The road's curvature at the next control steps' stations (a preview: a map, the
+        road-shape estimate), 1/m; empty when unknown (docs/horizon.md, "Curvature preview").
     """
 
     u_hist: Any = field(default_factory=lambda: ((0.0, 0.0),) * DEFAULT_HISTORY)
     kappa: float = 0.0
+    kappa_ahead: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         kappa = float(self.kappa)
@@ -127,6 +131,10 @@ class EnvContext:
             raise ValueError(f"kappa must be finite or NaN, got {self.kappa!r}")
         object.__setattr__(self, "u_hist", _history(self.u_hist))
         object.__setattr__(self, "kappa", kappa)
+        ahead = tuple(0.0 if math.isnan(float(k)) else float(k) for k in self.kappa_ahead)
+        if not all(math.isfinite(k) for k in ahead):
+            raise ValueError(f"kappa_ahead must be finite or NaN, got {self.kappa_ahead!r}")
+        object.__setattr__(self, "kappa_ahead", ahead)
 
     @property
     def u_prev(self) -> tuple[float, float]:

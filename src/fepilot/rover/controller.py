@@ -205,7 +205,7 @@ class Controller:
         )
         self.environment_model: UnicycleLaneModel | LearnedLaneModel = (
             environment_model if environment_model is not None
-            else UnicycleLaneModel(p.dt, p.sigma_p))
+            else UnicycleLaneModel(p.dt, p.sigma_p, curvature=p.preview))
         #: Whether p(x'|x,u) is learnable (a predictive covariance, a context).
         self.learnable = isinstance(self.environment_model, LearnedLaneModel)
         if self.learnable and p.sampler == "langevin":
@@ -221,6 +221,8 @@ class Controller:
                                                                     LearnedLaneModel)):
             raise ValueError("horizon > 1 works with the fixed environment model and the grid "
                              "samplers (argmax, random)")
+        if p.preview and p.sampler == "langevin":
+            raise ValueError("preview = true works with the grid samplers (argmax, random)")
         if p.safety != "soft" and p.sampler == "langevin":
             raise ValueError("safety = 'cbf' or 'both' constrains the action grid: use sampler "
                              "'argmax' or 'random'")
@@ -250,7 +252,7 @@ class Controller:
             QuadraticLoss(self.actions, p.dt, self.generative_model, self.cost, p.sigma_p,
                           p.sigma_q)
             if p.expectation == "mean" and not self.learnable and p.safety == "soft"
-            and p.horizon == 1 else None
+            and p.horizon == 1 and not p.preview else None
         )
         self._prior_logits = {  # log q(u|x) - c_u(u), the state-independent part of the logits
             pref: lq - self.action_cost_values for pref, lq in self._log_q_u.items()
@@ -285,7 +287,7 @@ class Controller:
         env = self.environment_model
         mu_q = self.generative_model.mean(x, self.actions)  # mu_q: learned regression
         if not isinstance(env, LearnedLaneModel):
-            mu_p = env.mean(x, self.actions)  # mu_p: exact unicycle
+            mu_p = env.mean(x, self.actions, context)  # mu_p: exact unicycle (road curvature)
             terms = combined_loss(  # l~ = KL(p || q) + E_p[c] + c_u (Eq. twisted_cost)
                 mu_p, p.sigma_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
                 expectation=p.expectation,  # type: ignore[arg-type]
@@ -330,7 +332,7 @@ class Controller:
         mu_p, mu_q, terms = self._loss_terms(xs[None, :], context)
         if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
             terms = dataclasses.replace(terms, expected_cost=terms.expected_cost
-                                        + self._lookahead.expected(xs[None, :], pref))
+                                        + self._lookahead.expected(xs[None, :], pref, context))
         constrained, fallback = self._constrained(prior, xs[None, :], context, mu_p)
         lq = constrained[0]
         loss = terms.loss[0]
@@ -382,7 +384,7 @@ class Controller:
             ahead = np.zeros_like(loss)
             for pref in set(prefs):  # a loop over the (at most five) preferences
                 rows = np.array([q is pref for q in prefs])
-                ahead[rows] = self._lookahead.expected(xs[rows], pref)
+                ahead[rows] = self._lookahead.expected(xs[rows], pref, context)
             loss = loss + ahead
         return integrated_policy(log_q_u, loss).log_probs
 
@@ -405,7 +407,8 @@ class Controller:
         else:  # the mean of p (held, for a learned model), as the policy's mu_p
             if mu_p is None:
                 mu_p = (env.mean(xs, self.actions, context, held=True)
-                        if isinstance(env, LearnedLaneModel) else env.mean(xs, self.actions))
+                        if isinstance(env, LearnedLaneModel)
+                        else env.mean(xs, self.actions, context))
             mu, var_d = mu_p, np.full((N, self.M), p.cbf_sigma_d**2)
         d_next = mu[..., 0]  # (N, M)
         h_now = 1.0 - (xs[:, 0] / p.cbf_d_max) ** 2  # h(x) = 1 - (d / d_max)^2 (Eq. lane_h)
@@ -431,7 +434,7 @@ class Controller:
             log_q_u, _ = self._constrained(self._log_q_u[pref], x[None, :], context, mu_p)
             loss = terms.loss[0]
             if self._lookahead is not None:  # + E_p[V_{H-1}(X')] (Eq. backward)
-                loss = loss + self._lookahead.expected(x[None, :], pref)[0]
+                loss = loss + self._lookahead.expected(x[None, :], pref, context)[0]
             return int(np.argmax(log_q_u[0] - loss))
         d, phi = float(x[0]), float(x[1])
         f = (1.0, d, phi, math.sin(phi), math.cos(phi))
@@ -546,5 +549,5 @@ class Controller:
         xs = np.asarray(x, dtype=np.float64)
         env = self.environment_model
         x_next = (env.mean(xs, u[None, :], context, held=True)
-                  if isinstance(env, LearnedLaneModel) else env.mean(xs, u[None, :]))
+                  if isinstance(env, LearnedLaneModel) else env.mean(xs, u[None, :], context))
         return bool(self.cost.barrier_active(x_next)[0])

@@ -95,6 +95,10 @@ class RoverParams:
     # cost-to-go of a backward recursion on a horizon_grid x horizon_grid (d, phi) grid.
     horizon: int = 1
     horizon_grid: int = 41
+    # Curvature preview (docs/horizon.md): the fixed environment model turns the lane frame with
+    # the road's curvature reported by the pose source (a map, the road-shape estimate), and the
+    # look-ahead uses its preview at the next H - 1 steps; False = the paper's straight road.
+    preview: bool = False
     # Several operators (docs/pooling.md, docs/trust.md): how their q_i(u|x) are pooled, and
     # whether each one's trust (sigma_v, sigma_omega, pooling weight) stays at the values above
     # ("fixed", equal weights) or is learned by free energy ("learned") over a sliding window.

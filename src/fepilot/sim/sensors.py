@@ -55,14 +55,20 @@ class TruthSensor:
     noise : SensingNoise
     curvature : bool
         Report the true road curvature in ``kappa`` (as a map would).
+    preview : sequence of float
+        Distances ahead along the road (m) at which the road's curvature is reported in
+        ``kappa_ahead`` (a map's preview; with ``curvature``).
     """
 
     name = "truth"
 
-    def __init__(self, noise: SensingNoise | None = None, curvature: bool = True) -> None:
+    def __init__(self, noise: SensingNoise | None = None, curvature: bool = True,
+                 preview: tuple[float, ...] = ()) -> None:
         self.noise = noise or SensingNoise()
         self.curvature = curvature
+        self.preview = np.asarray(preview, dtype=np.float64)
         self.kappa = math.nan
+        self.kappa_ahead: tuple[float, ...] = ()
 
     def reset(self) -> None:
         """Nothing to forget."""
@@ -80,5 +86,7 @@ class TruthSensor:
         curvature at the robot (a map's knowledge) is left in ``kappa``."""
         lp = track.lane_pose(*pose)
         self.kappa = float(lp.curvature) if self.curvature else math.nan
+        self.kappa_ahead = (tuple(track.curvature_at(lp.s + self.preview).tolist())
+                            if self.curvature and self.preview.size else ())
         d, phi = self.noise.apply(lp.d, lp.phi, rng)
         return d, phi, None

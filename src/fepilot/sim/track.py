@@ -258,6 +258,15 @@ class Track:
         xy = np.stack([self.p0[i, 0] + dx - e * np.sin(h), self.p0[i, 1] + dy + e * np.cos(h)], -1)
         return xy, h
 
+    def curvature_at(self, s: ArrayLike) -> FloatArray:
+        """The curvature (1/m, left turns positive) of the right lane's centre line at road
+        station ``s`` (wrapped on a closed track, clamped on an open one)."""
+        s = np.asarray(s, dtype=np.float64)
+        s = np.mod(s, self.length) if self.closed else np.clip(s, 0.0, self.length)
+        i = np.clip(np.searchsorted(self.s0, s, side="right") - 1, 0, len(self.L) - 1)
+        k = self.k[i]
+        return np.asarray(k / (1.0 - self.geometry.lane_offset * k), dtype=np.float64)
+
     def pose_at(self, s: float, d: float = 0.0, phi: float = 0.0) -> tuple[float, float, float]:
         """The world pose (x, y, theta) with lane pose (d, phi) at station ``s``."""
         xy, h = self.centre_point(s, self.geometry.lane_offset + d)
