@@ -152,3 +152,20 @@ def test_cli_horizons_option(tmp_path: Path) -> None:
     assert data["horizons"] == [1, 2] and set(data["lap"]["horizons"]) == {"1", "2"}
     assert main(["experiment", "horizon", "--horizons", "1,x", "--out", str(out)]) == 2
     assert main(["experiment", "horizon", "--horizons", "0", "--out", str(out)]) == 2
+
+
+def test_the_curvature_preview_holds_the_lane_in_the_curves(tmp_path: Path) -> None:
+    """With the road's curvature in the model the rover no longer drifts outwards in the
+    curves (the straight-road model's d in the curve is about -1.5 cm), and it slows down to
+    match omega = v kappa on the grid."""
+    plain = run_horizon(HorizonSpec(horizons=(1,), seeds=(5,), lap_duration=LAP_S),
+                        tmp_path / "plain", progress=False)["lap"]["horizons"]["1"]
+    seen = run_horizon(HorizonSpec(horizons=(1, 3), seeds=(5,), lap_duration=LAP_S,
+                                   preview=True), tmp_path / "preview", progress=False)
+    assert seen["lap"]["preview"] is True
+    for H in ("1", "3"):
+        s = seen["lap"]["horizons"][H]
+        assert s["in_lane_fraction"]["mean"] == 1.0
+        assert abs(s["d_in_curve_m"]["mean"]) < 0.5 * abs(plain["d_in_curve_m"]["mean"])
+        assert s["v_in_curve"]["mean"] < plain["v_in_curve"]["mean"]
+    assert (tmp_path / "preview" / "lap.png").stat().st_size > 10_000

@@ -476,6 +476,8 @@ def _lap_figure(metrics: Mapping[str, Any], traces: Mapping[str, FloatArray],
     ax.set_title("mean ± std over seeds")
     ax.legend()
     ax.grid(alpha=0.3, axis="y")
-    fig.suptitle("The paper's lap: what the look-ahead changes, and that it does not see curves")
+    fig.suptitle("The paper's lap with the curvature preview: the model knows the road, the "
+                 "look-ahead sees it coming" if metrics["lap"].get("preview") else
+                 "The paper's lap: what the look-ahead changes, and that it does not see curves")
     fig.savefig(path, dpi=100)
     plt.close(fig)
