@@ -292,3 +292,37 @@ def test_no_master_is_a_clear_error(ros_env: dict[str, str]) -> None:
                               capture_output=True, text=True, env=env, timeout=60)
     assert proc.returncode == 3
     assert "no ROS master" in proc.stderr
+
+
+def test_shared_operators_are_pooled_and_anyone_can_veto(start_node: Any, bus: Bus,
+                                                         oracle: Controller) -> None:
+    """--operators shared: the gesture topic and a named link operator drive together; the
+    command is the argmax of the two Gaussians' geometric mean minus the loss (computed here
+    from the oracle's loss, which does not depend on q); a Stop on the topic stops the robot."""
+    node = start_node("--link-port", "0", "--operators", "shared")
+    line = node.wait_for("link server listening")
+    port = int(line.rsplit(":", 1)[1])
+    bus.connected()
+    pose = (0.02, -0.05)
+    x = np.array([_f32(pose[0]), _f32(pose[1])])
+    u = oracle.actions
+    p = oracle.params
+    logs = []
+    for pref in (Preference.FORWARD, Preference.LEFT):
+        r = oracle.u_ref(pref)
+        lq = -0.5 * (((u[:, 0] - r[0]) / p.sigma_v) ** 2 + ((u[:, 1] - r[1]) / p.sigma_omega) ** 2)
+        logs.append(lq - np.log(np.sum(np.exp(lq - lq.max()))) - lq.max())
+    best = u[int(np.argmax(0.5 * logs[0] + 0.5 * logs[1] - oracle.policy(x, "none").loss))]
+    want = (_f32(best[0]), _f32(best[1]))
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
+        t_start = time.monotonic()
+        while time.monotonic() - t_start < 1.6:
+            sock.sendall(b'{"preference": "L", "operator": "ana"}\n')
+            bus.drive(0.1, pose, "F")
+        t_end = time.monotonic()
+        assert set(_settled(bus, t_start, t_end)) == {want}
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.2:  # a Stop on the topic: a veto over ana's Left
+            sock.sendall(b'{"preference": "L", "operator": "ana"}\n')
+            bus.drive(0.1, pose, "S")
+        assert set(_settled(bus, t0, time.monotonic(), settle=0.5)) == {(0.0, 0.0)}

@@ -186,6 +186,16 @@ def test_overrides_and_clear_errors(tmp_path):
         Controller.from_preset("full_lap", expectation="mode")
     with pytest.raises(ValueError, match="unknown preset 'nope'"):
         Controller.from_preset("nope")
+    with pytest.raises(ValueError, match="'pooling'"):
+        Controller.from_preset("full_lap", pooling="median")
+    with pytest.raises(ValueError, match="'trust'"):
+        Controller.from_preset("full_lap", trust="blind")
+    with pytest.raises(ValueError, match="trust_sigma_omega_min"):
+        Controller.from_preset("full_lap", trust_sigma_omega_min=20.0)
+    with pytest.raises(ValueError, match="trust_weight_min"):
+        Controller.from_preset("full_lap", trust_weight_min=0.7)
+    with pytest.raises(ValueError, match="preview"):
+        Controller.from_preset("full_lap", preview=True, sampler="langevin")
     bad = tmp_path / "bad.toml"
     bad.write_text("sigma_v = 0.1\nwat = 3\n")
     with pytest.raises(ValueError, match="unknown parameter 'wat'"):
