@@ -6,6 +6,7 @@ import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,3 +26,14 @@ def connect(port: int, timeout: float = 5.0) -> socket.socket:
     sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     return sock
+
+
+def gaussian_log_q(actions: Any, u_ref: Any, sigma_v: float, sigma_omega: float) -> Any:
+    """The paper's q(u|x) written out: a Gaussian around u_ref normalized over the actions
+    (an independent computation for the pooling tests)."""
+    import numpy as np
+
+    lq = -0.5 * (((actions[:, 0] - u_ref[0]) / sigma_v) ** 2
+                 + ((actions[:, 1] - u_ref[1]) / sigma_omega) ** 2)
+    top = lq.max()
+    return lq - top - np.log(np.sum(np.exp(lq - top)))

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.special import logsumexp
 
 from fepilot import Controller
 from fepilot.drive.config import DriveConfig
@@ -18,6 +17,7 @@ from fepilot.link.inbox import PreferenceInbox
 from fepilot.recording.csvlog import RunLog, read_log
 from fepilot.recording.mcap import TOPICS, McapLog, read_messages
 from fepilot.rover.preferences import Preference
+from tests.support import gaussian_log_q
 
 P = Preference
 
@@ -39,11 +39,8 @@ def test_two_operators_drive_the_argmax_of_the_pooled_policy(ctrl: Controller,
     s = loop.step(now=0.1)
     p = oracle.params
     u = oracle.actions
-    logs = []
-    for pref in (P.FORWARD, P.LEFT):
-        r = oracle.u_ref(pref)
-        lq = -0.5 * (((u[:, 0] - r[0]) / p.sigma_v) ** 2 + ((u[:, 1] - r[1]) / p.sigma_omega) ** 2)
-        logs.append(lq - logsumexp(lq))
+    logs = [gaussian_log_q(u, oracle.u_ref(pref), p.sigma_v, p.sigma_omega)
+            for pref in (P.FORWARD, P.LEFT)]
     pooled = 0.5 * logs[0] + 0.5 * logs[1]
     loss = oracle.policy(x, P.NONE).loss
     want = u[int(np.argmax(pooled - loss))]

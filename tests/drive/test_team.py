@@ -11,16 +11,14 @@ from scipy.special import logsumexp
 from fepilot import Controller
 from fepilot.drive.team import MAX_OPERATORS, Team
 from fepilot.rover.preferences import Preference
+from tests.support import gaussian_log_q
 
 P = Preference
 
 
 def _log_gauss(ctrl: Controller, pref: Preference, sv: float, so: float) -> np.ndarray:
     """log q(u|x) of the paper: a Gaussian around u_ref normalized over the action grid."""
-    u = ctrl.actions
-    r = ctrl.u_ref(pref)
-    lq = -0.5 * (((u[:, 0] - r[0]) / sv) ** 2 + ((u[:, 1] - r[1]) / so) ** 2)
-    return lq - logsumexp(lq)
+    return np.asarray(gaussian_log_q(ctrl.actions, ctrl.u_ref(pref), sv, so))
 
 
 def test_fixed_trust_pools_the_presets_gaussians(ctrl: Controller) -> None:

@@ -22,6 +22,7 @@ from fepilot import Controller
 from fepilot.recording.csvlog import read_log
 from fepilot.recording.mcap import TOPICS, read_messages
 from fepilot.rover.preferences import Preference
+from tests.support import gaussian_log_q
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(180),
               pytest.mark.filterwarnings("ignore::DeprecationWarning")]
@@ -307,11 +308,8 @@ def test_shared_operators_are_pooled_and_anyone_can_veto(start_node: Any, bus: B
     x = np.array([_f32(pose[0]), _f32(pose[1])])
     u = oracle.actions
     p = oracle.params
-    logs = []
-    for pref in (Preference.FORWARD, Preference.LEFT):
-        r = oracle.u_ref(pref)
-        lq = -0.5 * (((u[:, 0] - r[0]) / p.sigma_v) ** 2 + ((u[:, 1] - r[1]) / p.sigma_omega) ** 2)
-        logs.append(lq - np.log(np.sum(np.exp(lq - lq.max()))) - lq.max())
+    logs = [gaussian_log_q(u, oracle.u_ref(pref), p.sigma_v, p.sigma_omega)
+            for pref in (Preference.FORWARD, Preference.LEFT)]
     best = u[int(np.argmax(0.5 * logs[0] + 0.5 * logs[1] - oracle.policy(x, "none").loss))]
     want = (_f32(best[0]), _f32(best[1]))
     with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
