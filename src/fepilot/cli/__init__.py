@@ -22,6 +22,7 @@ COMMANDS: tuple[str, ...] = (
     "gesture",
     "keyboard",
     "ros",
+    "export",
 )
 
 
