@@ -78,33 +78,34 @@ class RosbagsUnavailableError(RuntimeError):
 
 
 class Pose(NamedTuple):
-    """A lane pose: time (s, run clock), d (m), phi (rad), road curvature (1/m, 0 unknown)."""
+    """A lane pose: time (ns, run clock), d (m), phi (rad), road curvature (1/m, 0 unknown)."""
 
-    t: float
+    t_ns: int
     d: float
     phi: float
     curvature: float
 
 
 class Command(NamedTuple):
-    """A command sent to the robot: time (s), v (m/s), omega (rad/s)."""
+    """A command sent to the robot: time (ns, run clock), v (m/s), omega (rad/s)."""
 
-    t: float
+    t_ns: int
     v: float
     omega: float
 
 
 class Gesture(NamedTuple):
-    """A change of the preference in force: time (s) and its wire symbol (F, L, R, S, none)."""
+    """A change of the preference in force: time (ns, run clock) and its wire symbol (F, L, R, S,
+    none)."""
 
-    t: float
+    t_ns: int
     symbol: str
 
 
 class Frame(NamedTuple):
-    """A camera frame: time (s) and its JPEG bytes."""
+    """A camera frame: time (ns, run clock) and its JPEG bytes."""
 
-    t: float
+    t_ns: int
     jpeg: bytes
 
 
@@ -135,9 +136,9 @@ class RunSamples:
     skipped_poses: int = 0
     skipped_commands: int = 0
 
-    def times(self) -> list[float]:
-        """Every sample's time (s, run clock)."""
-        return [s.t for group in (self.poses, self.commands, self.gestures, self.frames)
+    def times_ns(self) -> list[int]:
+        """Every sample's time (ns, run clock)."""
+        return [s.t_ns for group in (self.poses, self.commands, self.gestures, self.frames)
                 for s in group]
 
 
@@ -228,40 +229,42 @@ def _finite(*xs: float | None) -> bool:
     return all(x is not None and math.isfinite(x) for x in xs)
 
 
-def _from_mcap(path: Path, images: bool) -> RunSamples:
-    from mcap.exceptions import McapError
+#: The first bytes of every MCAP file.
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
+
+def _from_mcap(path: Path, images: bool) -> RunSamples:
+    with open(path, "rb") as fh:
+        if fh.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+            raise ValueError(f"{path}: not a readable MCAP file (no MCAP magic)")
     poses: list[Pose] = []
     commands: list[Command] = []
     gestures: list[Gesture] = []
     frames: list[Frame] = []
     skipped_poses = skipped_commands = 0
     last = None
-    try:
-        for m in read_messages(path):
-            t = m.log_time_ns * 1e-9
-            if m.topic == TOPICS["lane_pose"]:
-                d, phi = m.data.get("d"), m.data.get("phi")
-                if _finite(d, phi):
-                    poses.append(Pose(t, float(d), float(phi), 0.0))  # type: ignore[arg-type]
-                else:
-                    skipped_poses += 1
-            elif m.topic == TOPICS["command"]:
-                v, w = m.data.get("v"), m.data.get("omega")
-                if _finite(v, w):
-                    commands.append(Command(t, float(v), float(w)))  # type: ignore[arg-type]
-                else:
-                    skipped_commands += 1
-            elif m.topic == TOPICS["preference"]:
-                symbol = str(m.data.get("preference"))
-                if symbol != last:
-                    gestures.append(Gesture(t, symbol))
-                    last = symbol
-            elif (images and m.topic == TOPICS["image"]
-                  and m.data.get("format") == "jpeg"):
-                frames.append(Frame(t, base64.b64decode(m.data["data"])))
-    except McapError as exc:
-        raise ValueError(f"{path}: not a readable MCAP file ({exc})") from exc
+    for m in read_messages(path):
+        t = m.log_time_ns
+        if m.topic == TOPICS["lane_pose"]:
+            d, phi = m.data.get("d"), m.data.get("phi")
+            if _finite(d, phi):
+                poses.append(Pose(t, float(d), float(phi), 0.0))  # type: ignore[arg-type]
+            else:
+                skipped_poses += 1
+        elif m.topic == TOPICS["command"]:
+            v, w = m.data.get("v"), m.data.get("omega")
+            if _finite(v, w):
+                commands.append(Command(t, float(v), float(w)))  # type: ignore[arg-type]
+            else:
+                skipped_commands += 1
+        elif m.topic == TOPICS["preference"]:
+            symbol = str(m.data.get("preference"))
+            if symbol != last:
+                gestures.append(Gesture(t, symbol))
+                last = symbol
+        elif (images and m.topic == TOPICS["image"]
+              and m.data.get("format") == "jpeg"):
+            frames.append(Frame(t, base64.b64decode(m.data["data"])))
     if not poses and not commands and not skipped_poses and not skipped_commands:
         raise ValueError(f"{path}: no {TOPICS['lane_pose']} or {TOPICS['command']} messages "
                          "(not a fepilot MCAP run?)")
@@ -297,9 +300,10 @@ def _from_csv(path: Path) -> RunSamples:
             try:
                 if len(row) != len(header):
                     raise ValueError("wrong number of cells")
-                t = float(row[col["time"]])
-                if not math.isfinite(t):
+                t_s = float(row[col["time"]])
+                if not math.isfinite(t_s):
                     raise ValueError("no time")
+                t = round(t_s * 1e9)
                 d, phi = _number(row[col["d"]]), _number(row[col["phi"]])
                 v, w = _number(row[col["chosen_v"]]), _number(row[col["chosen_omega"]])
                 kappa = _number(row[col["curvature"]]) if "curvature" in col else 0.0
@@ -340,13 +344,13 @@ def _typestore(ros_version: int) -> Any:
     return store
 
 
-def _time_offset(samples: RunSamples, epoch_s: float | None) -> float:
+def _time_offset_ns(samples: RunSamples, epoch_s: float | None) -> int:
     if epoch_s is not None:
         if not math.isfinite(epoch_s):
             raise ValueError(f"epoch must be a finite number of seconds, got {epoch_s!r}")
-        return float(epoch_s)
-    times = samples.times()
-    return 0.0 if times and min(times) >= _WALL_CLOCK_S else float(SIM_EPOCH_S)
+        return round(epoch_s * 1e9)
+    times = samples.times_ns()
+    return 0 if times and min(times) >= _WALL_CLOCK_S * 1e9 else SIM_EPOCH_S * 10**9
 
 
 def _builders(store: Any, ros_version: int, robot: str
@@ -382,7 +386,7 @@ def _builders(store: Any, ros_version: int, robot: str
     return {"lane_pose": lane_pose, "car_cmd": car_cmd, "camera": camera, "gesture": gesture}
 
 
-def _records(samples: RunSamples, offset_s: float) -> list[tuple[int, str, Any]]:
+def _records(samples: RunSamples, offset_ns: int) -> list[tuple[int, str, Any]]:
     """Every sample as (t_ns, kind, sample), sorted by time (stable within a time)."""
     groups: Iterable[tuple[str, tuple[Any, ...]]] = (
         ("lane_pose", samples.poses), ("car_cmd", samples.commands),
@@ -390,10 +394,10 @@ def _records(samples: RunSamples, offset_s: float) -> list[tuple[int, str, Any]]
     out: list[tuple[int, str, Any]] = []
     for kind, group in groups:
         for s in group:
-            t_ns = round((s.t + offset_s) * 1e9)
-            if t_ns < 0:
-                raise ValueError(f"time {s.t} s + offset {offset_s} s is before 1970: "
-                                 "pass a larger epoch")
+            t_ns = s.t_ns + offset_ns
+            if not 0 <= t_ns < 2**32 * 10**9:
+                raise ValueError(f"time {s.t_ns * 1e-9} s + offset {offset_ns * 1e-9} s is "
+                                 "outside ROS time (1970 to 2106): pass another --epoch")
             out.append((t_ns, kind, s))
     out.sort(key=lambda r: r[0])
     return out
@@ -467,8 +471,8 @@ def write_bag(
         raise ValueError(f"unknown ROS 2 storage {storage!r}: expected one of {STORAGES}")
     topics = bag_topics(robot)
     store = _typestore(ros_version)
-    offset = _time_offset(samples, epoch_s)
-    records = _records(samples, offset)
+    offset_ns = _time_offset_ns(samples, epoch_s)
+    records = _records(samples, offset_ns)
     out = Path(out)
     _claim(out, force, ros_version)
     build = _builders(store, ros_version, robot)
@@ -495,7 +499,7 @@ def write_bag(
     written = {topics[k]: (_ros_name(MSGTYPES[k], ros_version), n)
                for k, n in counts.items() if n}
     return BagExport(out, ros_version, written, records[0][0] if records else 0,
-                     records[-1][0] if records else 0, offset, samples,
+                     records[-1][0] if records else 0, offset_ns * 1e-9, samples,
                      storage if ros_version == 2 else "")
 
 
