@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import functools
 import hashlib
 import json
 import os
@@ -84,6 +85,7 @@ _READER = textwrap.dedent(r"""
 """)
 
 
+@functools.cache
 def _debian_rosbag_reason() -> str | None:
     if not Path(SYSTEM_PYTHON).is_file():
         return f"{SYSTEM_PYTHON} not found (Debian's ROS packages live there)"

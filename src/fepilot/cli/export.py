@@ -39,7 +39,7 @@ def register(subparsers: Any) -> None:
                    help="leave the camera frames out")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3",
                    help="--ros2bag: storage plugin (default sqlite3, which every ROS 2 "
-                   "distribution reads; mcap is the default of Iron and later)")
+                   "distribution ships; mcap is the default of Iron and later)")
     p.add_argument("--epoch", type=float, default=None, metavar="S",
                    help="seconds added to the run's times (default: 1700000000, i.e. "
                    "2023-11-14 22:13:20 UTC, for a simulated run whose clock starts at 0; "
