@@ -87,7 +87,8 @@ def plot_agreement(metrics: dict[str, Any], title: str, path: Path) -> Path:
         vals = [100 * (ops[n][key] or 0.0) for n in names]
         err = [100 * (ops[n][f"{key}_std"] or 0.0) for n in names]
         ax_a.bar(x + (j - 0.5) * 0.38, vals, 0.36, yerr=err, capsize=3, label=label,
-                 color=[_COLORS.get(n, "0.5") for n in names], alpha=1.0 if j == 0 else 0.55)
+                 color=[_COLORS.get(n, "0.5") for n in names], alpha=1.0 if j == 0 else 0.55,
+                 hatch=None if j == 0 else "//", edgecolor="white")
     ax_a.set_xticks(x, names)
     ax_a.set_ylim(0, 100)
     ax_a.set_ylabel("% of the operator's steps")
@@ -98,6 +99,7 @@ def plot_agreement(metrics: dict[str, Any], title: str, path: Path) -> Path:
              color="#636e72")
     ax_d.set_xlabel("seed")
     ax_d.set_ylabel("lane departures")
+    ax_d.yaxis.get_major_locator().set_params(integer=True)
     ax_d.grid(alpha=0.3, axis="y")
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
