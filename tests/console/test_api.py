@@ -180,6 +180,7 @@ def test_a_second_viewer_cannot_take_over(serve):
             await b.send(json.dumps({"type": "preference", "preference": "L"}))
             ack = (await ws_messages(b, "ack"))[0]
             assert not ack["ok"] and ack["status"] == 409 and "driving" in ack["error"]
+        assert wait_until(lambda: s.system.inbox.status().safe)  # the server saw both leave
         assert s.system.step_once()["preference"] == "S"  # both left: safe mode
 
     asyncio.run(go())

@@ -18,7 +18,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("kind",
                    choices=("straight", "lap", "samplers", "adapt", "safety", "horizon",
-                            "trust"),
+                            "trust", "fleet"),
                    help="which experiment: the straight lane, the full lap, the lap driven "
                    "by each sampler (argmax, grid random, Langevin mode / sample) side by side, "
                    "or adapt: the lap on a robot unlike the unicycle (speed gain 0.7, turn gain "
@@ -26,8 +26,10 @@ def register(subparsers: Any) -> None:
                    "exploring environment model, or safety: a pushing operator against the "
                    "soft barrier, the hard CBF constraint and both (docs/safety.md), "
                    "horizon: the one-step policy against the look-ahead (--horizons) on a "
-                   "rejected turn and on the lap (docs/horizon.md), or trust: a cooperative "
-                   "and an adversarial operator pooled, fixed vs learned trust (docs/trust.md)")
+                   "rejected turn and on the lap (docs/horizon.md), trust: a cooperative "
+                   "and an adversarial operator pooled, fixed vs learned trust (docs/trust.md), "
+                   "or fleet: three robots on the lap with their time-of-flight sensors, with "
+                   "and without the gap cost (docs/fleet.md)")
     p.add_argument("--out", default=None, help="output directory (default: runs/<kind>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (default 0)")
     p.add_argument("--preset", default=None,
@@ -114,6 +116,14 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.kind == "horizon":
         return _horizon(args)
+    if args.kind == "fleet":
+        from fepilot.experiments.fleet import FleetSpec, run_fleet
+
+        n = 10 if args.runs is None else args.runs
+        fleet = FleetSpec(seeds=tuple(range(args.seed, args.seed + n)),
+                          duration=60.0 if args.duration is None else args.duration)
+        print(run_fleet(fleet, args.out or "runs/fleet", progress=not args.quiet)["text"])
+        return 0
     if args.kind == "trust":
         from fepilot.experiments.trust import TrustSpec, run_trust
 

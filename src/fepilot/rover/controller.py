@@ -35,6 +35,7 @@ from fepilot.rover.continuous import (
 )
 from fepilot.rover.cost import LaneCost
 from fepilot.rover.env_model import EnvContext, LearnedLaneModel
+from fepilot.rover.gap import GapCost, Obstacle
 from fepilot.rover.grid import DiffDriveLimits, action_grid
 from fepilot.rover.kinematics import UnicycleLaneModel
 from fepilot.rover.lookahead import CostToGo
@@ -231,6 +232,8 @@ class Controller:
             0.0 if p.safety == "cbf" else p.gamma_barrier, p.beta, p.d_th,
         )
         self.preference_model = TruncatedGaussianPreference(p.sigma_v, p.sigma_omega)
+        #: The gap's cost c_gap(g') (docs/fleet.md), used when a front sensor's reading is given.
+        self.gap_cost = GapCost(p.gamma_gap, p.gamma_gap_barrier, p.gap_safe, p.gap_min, p.beta)
         c_u = np.zeros(len(self.actions)) if action_cost is None else action_cost(self.actions)
         progress = np.minimum(self.actions[:, 0], p.v_ref) / p.v_ref
         c_u = c_u - p.gamma_progress * progress  # c_u = -gamma_progress min(v, v_ref) / v_ref
@@ -363,18 +366,31 @@ class Controller:
             raise ValueError(f"got {len(prefs)} preferences for {n} states")
         return prefs
 
+    def gap_loss(self, xs: FloatArray, obstacle: Obstacle) -> FloatArray:
+        """c_gap(g') of every state's robot for every action, (N, M) (docs/fleet.md)."""
+        if len(obstacle.gap) != len(xs):
+            raise ValueError(f"got {len(obstacle.gap)} gaps for {len(xs)} states")
+        return self.gap_cost.loss(obstacle, xs[:, 1], self.actions[:, 0], self.params.dt)
+
     def log_policy_batch(
         self,
         states: ArrayLike,
         preferences: Preference | str | Sequence[Preference | str],
         context: EnvContext | None = None,
+        obstacle: Obstacle | None = None,
     ) -> FloatArray:
-        """log pi*(u|x) for N states at once, (N, M); one preference or one per state."""
+        """log pi*(u|x) for N states at once, (N, M); one preference or one per state.
+
+        ``obstacle``: the front sensor's gap to the robot ahead of each state's robot; its cost
+        c_gap(g') joins the loss (docs/fleet.md).
+        """
         xs = _check_states(states, batch=True)
         prefs = self._prefs(preferences, len(xs))
+        gap = 0.0 if obstacle is None else self.gap_loss(xs, obstacle)  # (Eq. gap_cost)
         if self._quadratic is not None:  # exact fast path: one matrix product for all states
             prior = self._prior_rows(prefs)
-            return integrated_policy(prior, self._quadratic.loss(state_features(xs))).log_probs
+            return integrated_policy(prior, self._quadratic.loss(state_features(xs))
+                                     + gap).log_probs
         mu_p, _, terms = self._loss_terms(xs, context)
         log_q_u = np.stack([self._log_q_u[p] for p in prefs]) if len(set(prefs)) > 1 else (
             self._log_q_u[prefs[0]] if prefs else np.zeros(self.M))
@@ -386,7 +402,7 @@ class Controller:
                 rows = np.array([q is pref for q in prefs])
                 ahead[rows] = self._lookahead.expected(xs[rows], pref, context)
             loss = loss + ahead
-        return integrated_policy(log_q_u, loss).log_probs
+        return integrated_policy(log_q_u, loss + gap).log_probs
 
     def _constrained(self, log_q_u: FloatArray, xs: FloatArray, context: EnvContext | None,
                      mu_p: FloatArray | None = None) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -456,23 +472,31 @@ class Controller:
         states: ArrayLike,
         preferences: Preference | str | Sequence[Preference | str],
         rng: np.random.Generator | None = None,
+        obstacle: Obstacle | None = None,
     ) -> FloatArray:
-        """Commands (N, 2) for N states (agents) at once; Stop rows are exactly (0, 0)."""
+        """Commands (N, 2) for N states (agents) at once; Stop rows are exactly (0, 0).
+
+        ``obstacle``: each agent's gap to the robot ahead (docs/fleet.md).
+        """
         xs = _check_states(states, batch=True)
         prefs = self._prefs(preferences, len(xs))
         if self.params.sampler == "langevin":  # all states' chains in one batch
+            if obstacle is not None:
+                raise ValueError("the gap cost works with the grid samplers (argmax, random)")
             return langevin_act_batch(self, xs, prefs, rng if rng is not None else self._rng,
                                       langevin_config(self), self.params.langevin_pick)
         if self.params.sampler == "random":
-            log_probs = self.log_policy_batch(xs, prefs)
+            log_probs = self.log_policy_batch(xs, prefs, obstacle=obstacle)
             idx = sample_index(log_probs, rng if rng is not None else self._rng)
         elif self._quadratic is not None:  # argmax needs no normalizer
             loss = self._quadratic.loss(state_features(xs))
+            if obstacle is not None:
+                loss = loss + self.gap_loss(xs, obstacle)  # (Eq. gap_cost)
             if not np.all(np.isfinite(loss)):
                 raise ValueError("loss overflows for some states: no finite command exists")
             idx = argmax_index(self._prior_rows(prefs) - loss)
         else:
-            idx = argmax_index(self.log_policy_batch(xs, prefs))
+            idx = argmax_index(self.log_policy_batch(xs, prefs, obstacle=obstacle))
         u = self.actions[idx].copy()
         u[[p is Preference.STOP for p in prefs]] = 0.0  # Stop bypasses the policy
         return u

@@ -99,6 +99,12 @@ class RoverParams:
     # the road's curvature reported by the pose source (a map, the road-shape estimate), and the
     # look-ahead uses its preview at the next H - 1 steps; False = the paper's straight road.
     preview: bool = False
+    # The gap to the robot ahead (docs/fleet.md): a headway term and a barrier on the predicted
+    # gap g' (Eq. gap_cost); zero without a front sensor's reading.
+    gamma_gap: float = 4.0
+    gamma_gap_barrier: float = 40.0
+    gap_safe: float = 0.35  # m: below it the headway term grows
+    gap_min: float = 0.12  # m: the gap the barrier keeps
     # Several operators (docs/pooling.md, docs/trust.md): how their q_i(u|x) are pooled, and
     # whether each one's trust (sigma_v, sigma_omega, pooling weight) stays at the values above
     # ("fixed", equal weights) or is learned by free energy ("learned") over a sliding window.
@@ -136,7 +142,7 @@ class RoverParams:
                 raise ValueError(f"parameter {name!r} must be positive and finite, got {value!r}")
         nonneg = (
             "wheel_deadband", "gamma_d", "gamma_phi", "gamma_barrier", "d_th", "gamma_progress",
-            "explore",
+            "explore", "gamma_gap", "gamma_gap_barrier",
         )
         for name in nonneg:
             value = getattr(self, name)
@@ -152,6 +158,9 @@ class RoverParams:
         if self.horizon < 1 or self.horizon_grid < 2:
             raise ValueError(f"parameter 'horizon' must be >= 1 and 'horizon_grid' >= 2, got "
                              f"{self.horizon!r}, {self.horizon_grid!r}")
+        if not 0.0 < self.gap_min < self.gap_safe < float("inf"):
+            raise ValueError(f"parameters 'gap_min' < 'gap_safe' must be positive, got "
+                             f"{self.gap_min!r}, {self.gap_safe!r}")
         if self.pooling not in POOLINGS:
             raise ValueError(f"parameter 'pooling' must be one of {POOLINGS}, got {self.pooling!r}")
         if self.trust not in TRUSTS:
