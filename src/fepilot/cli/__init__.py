@@ -18,6 +18,7 @@ COMMANDS: tuple[str, ...] = (
     "policy",
     "train_model",
     "experiment",
+    "sweep",
     "perceive",
     "gesture",
     "keyboard",
