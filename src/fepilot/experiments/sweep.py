@@ -158,10 +158,17 @@ def row_metrics(result: Any) -> dict[str, Any]:
     """The metrics of a row: ``compute_metrics``' scalars, the minimum margin to the lane edge
     over the whole path (m; negative: the robot's centre left its lane) and the agreement with
     the operator: the share of steps with a preference (not ``none``) whose chosen action is
-    u_ref, overall and per preference (``agreement_F``, ...)."""
-    from fepilot.experiments.metrics import compute_metrics
+    u_ref (up to half a grid step in v and in omega, as ``compute_metrics``), overall and per
+    preference (``agreement_F``, ...), and ``turn_agreement``: the share of Left and Right
+    steps whose chosen omega turns the way asked (by more than half a grid step)."""
+    from fepilot.experiments.metrics import compute_metrics, grid_tolerance
 
     m = compute_metrics(result)
+    a = result.arrays
+    _, tol_w = grid_tolerance(result)
+    left, right = a["preference"] == "L", a["preference"] == "R"
+    turns = int(np.sum(left) + np.sum(right))
+    obeyed = np.sum(a["chosen_omega"][left] > tol_w) + np.sum(a["chosen_omega"][right] < -tol_w)
     out = {k: m[k] for k in METRICS if k in m}
     out["min_margin_m"] = float(result.track.lane_width / 2 - np.max(np.abs(result.path_d)))
     steps = agreed = 0.0
@@ -172,6 +179,7 @@ def row_metrics(result: Any) -> dict[str, Any]:
             steps += a["steps"]
             agreed += a["steps"] * a["agreement"]
     out["agreement"] = agreed / steps if steps else None
+    out["turn_agreement"] = float(obeyed / turns) if turns else None
     return out
 
 

@@ -2,7 +2,8 @@
 ddof = 0) of the chosen metrics per combination of the plotted axes.
 
 - two axes of a grid: heat maps (``sweep.png``), one per metric, each cell annotated with
-  mean ± std, and the trade-off (``tradeoff.png``): agreement against each other metric;
+  mean ± std, and the trade-off (``tradeoff.png``): the first metric of following the
+  operator (``agreement``, ``turn_agreement``...) against each safety metric shown;
 - two axes drawn at random: scatter plots coloured by the mean;
 - one axis: lines with bands (mean ± std) and every run's dot.
 
@@ -28,12 +29,25 @@ __all__ = ["axis_values", "draw_figures", "summarize", "summary_text", "write_su
 
 #: How a metric is shown: (scale, label).
 DISPLAY: dict[str, tuple[float, str]] = {
-    "agreement": (100.0, "agreement with the operator [%]"),
+    "agreement": (100.0, "chosen action = u_ref [%]"),
+    "turn_agreement": (100.0, "turns the way asked (L/R steps) [%]"),
     "in_lane_fraction": (100.0, "in lane [%]"),
     "min_margin_m": (100.0, "minimum margin to the lane edge [cm]"),
     "max_abs_d_true": (100.0, "max |d| [cm]"),
     "barrier_fraction": (100.0, "barrier active [%]"),
 }
+
+
+#: Metrics of following the operator, and of safety (the trade-off figure's axes).
+OBEDIENCE: tuple[str, ...] = ("agreement", "turn_agreement", "agreement_F", "agreement_L",
+                              "agreement_R")
+SAFETY: tuple[str, ...] = ("in_lane_fraction", "min_margin_m", "lane_departures",
+                           "max_abs_d_true")
+
+
+def _obedience(spec: SweepSpec) -> str | None:
+    """The first metric of following the operator the spec shows, if any."""
+    return next((m for m in spec.metrics if m in OBEDIENCE), None)
 
 
 def _cmap(metric: str) -> str:
@@ -121,7 +135,7 @@ def draw_figures(spec: SweepSpec, rows: Sequence[dict[str, Any]], out: str | Pat
         return [_lines(spec, rows, entries, out / "sweep.png")]
     if all(a in spec.grid for a in axes):
         paths = [_heatmaps(spec, rows, entries, out / "sweep.png")]
-        if "agreement" in spec.metrics and len(spec.metrics) > 1:
+        if _obedience(spec) and any(m in SAFETY for m in spec.metrics):
             paths.append(_tradeoff(spec, entries, out / "tradeoff.png"))
         return paths
     return [_scatter(spec, entries, out / "sweep.png")]
@@ -134,11 +148,17 @@ def _title(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> str:
 
 
 def _panels(n: int, width: float = 4.6, height: float = 4.0) -> tuple[Any, list[Any]]:
+    """A figure with ``n`` panels: one row up to three, else rows of three."""
     import matplotlib.pyplot as plt
 
-    fig, axs = plt.subplots(1, n, figsize=(width * n, height), constrained_layout=True,
-                            squeeze=False)
-    return fig, list(axs[0])
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(width * cols, height * rows),
+                            constrained_layout=True, squeeze=False)
+    panels = list(axs.ravel())
+    for ax in panels[n:]:
+        ax.set_visible(False)
+    return fig, panels[:n]
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -192,28 +212,30 @@ def _tradeoff(spec: SweepSpec, entries: Sequence[dict[str, Any]], path: Path) ->
     import matplotlib.pyplot as plt
 
     ax_x, ax_y = spec.plot_axes
-    others = [m for m in spec.metrics if m != "agreement"]
+    x_metric = _obedience(spec) or "agreement"
+    others = [m for m in spec.metrics if m in SAFETY]
     fig, panels = _panels(len(others), 5.2, 4.4)
     xs = list(dict.fromkeys(e[ax_x] for e in entries))
     colors = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, max(len(xs), 1)))
     for ax, m in zip(panels, others, strict=True):
-        ka, km = _scale("agreement"), _scale(m)
+        ka, km = _scale(x_metric), _scale(m)
         for e in entries:
             c = colors[xs.index(e[ax_x])]
-            ax.errorbar(e["agreement_mean"] * ka, e[f"{m}_mean"] * km,
-                        xerr=e["agreement_std"] * ka, yerr=e[f"{m}_std"] * km, fmt="o",
+            ax.errorbar(e[f"{x_metric}_mean"] * ka, e[f"{m}_mean"] * km,
+                        xerr=e[f"{x_metric}_std"] * ka, yerr=e[f"{m}_std"] * km, fmt="o",
                         color=c, ms=5, capsize=2, lw=1)
-            ax.annotate(f"{e[ax_y]}", (e["agreement_mean"] * ka, e[f"{m}_mean"] * km),
+            ax.annotate(f"{e[ax_y]}", (e[f"{x_metric}_mean"] * ka, e[f"{m}_mean"] * km),
                         textcoords="offset points", xytext=(4, 3), fontsize=7)
         for c, x in zip(colors, xs, strict=False):
             ax.plot([], [], "o", color=c, label=f"{ax_x} = {x}")
         if m == "min_margin_m":
             ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_xlabel(_label("agreement"))
+        ax.set_xlabel(_label(x_metric))
         ax.set_ylabel(_label(m))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    fig.suptitle(f"{spec.name}: agreement against safety (labels: {ax_y}){_averaged(spec)}")
+    fig.suptitle(f"{spec.name}: following the operator against safety, mean ± std over seeds "
+                 f"(labels: {ax_y}){_averaged(spec)}")
     return _save(fig, path)
 
 

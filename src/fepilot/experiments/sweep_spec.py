@@ -70,7 +70,7 @@ METRICS: tuple[str, ...] = (
     "d_true_std", "phi_true_mean", "phi_true_std", "max_abs_d_true", "min_margin_m",
     "in_lane_fraction", "lane_departures", "distance_m", "progress_m", "laps",
     "barrier_fraction", "invalid_measurements", "agreement", "agreement_F", "agreement_L",
-    "agreement_R", "agreement_S",
+    "agreement_R", "agreement_S", "turn_agreement",
 )
 #: What the figures show by default: agreement with the operator against safety.
 DEFAULT_METRICS: tuple[str, ...] = ("agreement", "in_lane_fraction", "min_margin_m")
