@@ -100,6 +100,7 @@ def test_spec_accepts_cli_names_with_dashes_and_a_set_table() -> None:
     ("[grid]\nsigma_v = [0.1, 0.1]", "sigma_v"),
     ("[grid]\nseeds = [0, 1]", "'seeds'"),
     ("[grid]\nexperiment = ['lap']", "'experiment'"),
+    ("[random]\nn = 2\nmetrics = ['laps']", "'metrics' belongs at the top level"),
     ("seeds = 3", "seeds"),
     ("seeds = [0, 0]", "seeds"),
     ("seeds = [0.5]", "seed"),
@@ -349,8 +350,8 @@ def test_one_axis_lines_and_random_scatter(tmp_path: Path) -> None:
     one = run_study(spec_of("duration = 2\nseeds = [0, 1]\n[grid]\ndelay = [0.0, 0.2]"),
                     tmp_path / "one", workers=0, progress=False)
     assert [p.name for p in one.figures] == ["sweep.png"]
-    rnd = run_study(spec_of("duration = 2\n[random]\nn = 3\nsigma_v = [0.1, 0.3]\n"
-                            "gamma_d = [1.0, 7.0]\nmetrics = ['lane_departures']"),
+    rnd = run_study(spec_of("duration = 2\nmetrics = ['lane_departures']\n[random]\nn = 3\n"
+                            "sigma_v = [0.1, 0.3]\ngamma_d = [1.0, 7.0]"),
                     tmp_path / "rnd", workers=0, progress=False)
     assert [p.name for p in rnd.figures] == ["sweep.png"] and rnd.ran == 3
     for p in (*one.figures, *rnd.figures):

@@ -336,11 +336,12 @@ class SweepSpec:
         if not isinstance(raw_grid, dict):
             raise ValueError("sweep: [grid] must be a table of value lists")
         for key, values in raw_grid.items():
+            name = put({}, key, None, "[grid] key")
             if not isinstance(values, list):
                 raise ValueError(f"sweep: [grid] {key} must be a list of values, got {values!r}")
             if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
                 raise ValueError(f"sweep: [grid] {key} repeats a value: {values!r}")
-            grid[put({}, key, None, "[grid] key")] = tuple(values)
+            grid[name] = tuple(values)
         random: dict[str, Range] = {}
         raw_random = study.pop("random", {})
         if not isinstance(raw_random, dict):
@@ -349,7 +350,8 @@ class SweepSpec:
         n = _int(raw_random.pop("n", 0), "sweep: [random] n")
         rseed = _int(raw_random.pop("seed", 0), "sweep: [random] seed")
         for key, value in raw_random.items():
-            random[put({}, key, None, "[random] key")] = Range.parse(canonical(key), value)
+            name = put({}, key, None, "[random] key")
+            random[name] = Range.parse(name, value)
         if raw_random and n < 1:
             raise ValueError("sweep: [random] needs n >= 1 (how many cells to draw)")
         seeds = study.pop("seeds", [0])
