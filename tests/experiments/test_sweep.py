@@ -281,6 +281,28 @@ def test_a_failing_cell_is_recorded_and_the_study_goes_on(tmp_path: Path) -> Non
     assert retry.ran == 4 and retry.skipped == 4 and retry.failed == 4  # failed cells re-run
 
 
+def test_an_interrupted_study_keeps_its_rows(tmp_path: Path, serial: Any,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    import fepilot.experiments.sweep as sweep
+
+    calls: list[int] = []
+
+    def ctrl_c_on_the_fourth(cell: Cell) -> dict[str, Any]:
+        calls.append(cell.index)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return run_cell(cell)
+
+    monkeypatch.setattr(sweep, "run_cell", ctrl_c_on_the_fourth)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(spec_of(TINY), tmp_path, workers=0, progress=False)
+    assert len(read_csv_rows(tmp_path / "results.csv")) == 3
+    assert len(pq.read_table(tmp_path / "results.parquet")) == 3  # written on the way out
+    monkeypatch.undo()
+    done = run_study(spec_of(TINY), tmp_path, workers=0, resume=True, progress=False)
+    assert done.ran == 5 and stable(done.rows) == stable(serial.rows)
+
+
 # ---------------------------------------------------------------------- Dask
 @pytest.mark.timeout(300)
 def test_local_cluster_with_two_workers_gives_the_serial_rows(tmp_path: Path,
