@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 import fepilot
@@ -33,9 +34,6 @@ from fepilot.rover.controller import Controller
 from fepilot.rover.params import load_preset
 from fepilot.sim.vehicle import SensingNoise, VehicleConfig
 from tests.support import wait_until
-
-pytest.importorskip("pyarrow")
-pq = pytest.importorskip("pyarrow.parquet")
 
 TINY = """
 experiment = "lap"
