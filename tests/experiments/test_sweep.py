@@ -124,6 +124,7 @@ def test_fixed_values_are_checked_before_any_cell_runs(tmp_path: Path) -> None:
         with pytest.raises((ValueError, FileNotFoundError), match=named):
             check_spec(spec_of(text, tmp_path))
     assert not (tmp_path / "results.csv").exists()
+    check_spec(spec_of("[grid]\ndelay = ['long', 0.1]\nsigma_v = [-1.0, 0.2]"))  # in the cells
 
 
 # ---------------------------------------------------------------------- expansion

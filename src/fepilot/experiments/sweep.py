@@ -230,15 +230,13 @@ def check_spec(spec: SweepSpec) -> None:
     from fepilot.experiments.runner import DEFAULT_PRESET
     from fepilot.rover.params import load_preset
 
-    for name, value in spec.fixed.items():
-        _check_option(name, value)
-    cell = spec.cells()[0]
+    cell = Cell(0, spec.experiment, spec.seeds[0], dict(spec.fixed), spec.base)
     swept = set(spec.swept)
-    if not swept & ({"preset"} | ROVER_FIELDS):
-        c = _campaign(cell)
+    c = _campaign(cell)  # checks the kind of every fixed option's value
+    if not swept & ({"preset"} | ROVER_FIELDS):  # rover parameters are checked together
         load_preset(c.preset or DEFAULT_PRESET[c.kind], **c.overrides)
     if "schedule" not in swept and cell.options.get("schedule") not in GENERATORS:
-        _campaign(cell).load_schedule()
+        c.load_schedule()
 
 
 # ---------------------------------------------------------------------- the study
