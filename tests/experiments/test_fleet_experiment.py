@@ -27,7 +27,7 @@ def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 def test_metrics_and_figures(fleet_run: tuple[Path, dict]) -> None:
-    out, res = fleet_run
+    out, _ = fleet_run
     assert (out / "fleet.png").stat().st_size > 10_000
     for variant in ("gap", "no-gap"):
         m = json.loads((out / variant / "metrics.json").read_text())

@@ -38,8 +38,9 @@ def test_overlap_matches_point_sampling() -> None:
         b = np.array([*rng.uniform(-0.25, 0.25, 2), rng.uniform(-np.pi, np.pi)])
         want = _sampled_overlap(a, b) or _sampled_overlap(b, a)
         # skip near-tangent cases the sampling cannot resolve
-        shrink = (_sampled_overlap(a, b + [0.004, 0, 0]) == want
-                  and _sampled_overlap(a, b - [0.004, 0, 0]) == want)
+        nudge = np.array([0.004, 0.0, 0.0])
+        shrink = (_sampled_overlap(a, b + nudge) == want
+                  and _sampled_overlap(a, b - nudge) == want)
         if not shrink:
             continue
         got = overlapping(np.stack([a, b]))
