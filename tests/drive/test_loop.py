@@ -169,3 +169,29 @@ def test_logs_record_every_step(ctrl: Controller, tmp_path: Path) -> None:
     assert [m.data["d"] for m in msgs if m.topic == TOPICS["lane_pose"]] == [0.02, None]
     assert sum(m.topic == TOPICS["policy"] for m in msgs) == 2  # the steps with a fresh pose
     assert any("stale_pose" in m.data["message"] for m in msgs if m.topic == TOPICS["log"])
+
+
+def test_the_front_range_enters_the_policy_and_a_stale_one_stops(ctrl: Controller,
+                                                                 oracle: Controller) -> None:
+    """With tof: the command is the controller's with the gap's cost; no range, a stale one or
+    a NaN reading stops the robot as a stale lane pose does."""
+    from fepilot.rover.gap import Obstacle
+
+    loop = _loop(ctrl, tof=True)
+    loop.on_gesture("F", now=0.0)
+    loop.on_lane_pose(0.0, 0.0, now=0.0)
+    assert loop.step(now=0.1).reason == "stale_range"  # no range yet
+    assert not loop.on_range(float("nan"), now=0.1) and loop.ranges_rejected == 1
+    loop.on_range(float("inf"), now=0.15)  # nothing ahead: the paper's policy
+    loop.on_lane_pose(0.0, 0.0, now=0.15)
+    prev = loop.step(now=0.2)
+    assert (prev.v, prev.omega) == oracle.act(np.zeros(2), "F") and prev.gap == float("inf")
+    loop.on_range(0.2, now=0.3)
+    loop.on_range(0.17, now=0.5)  # closing at 0.15 m/s: g_dot = 0.5 * (-0.15)
+    loop.on_lane_pose(0.0, 0.0, now=0.5)
+    s = loop.step(now=0.55)
+    # v_prev: our previous command along the lane (heading 0)
+    want = oracle.act(np.zeros(2), "F", obstacle=Obstacle.of(0.17, -0.075, prev.v))
+    assert (s.v, s.omega) == want and s.v < oracle.act(np.zeros(2), "F")[0]
+    loop.on_lane_pose(0.0, 0.0, now=1.2)
+    assert loop.step(now=1.2).reason == "stale_range"  # the range is 0.7 s old

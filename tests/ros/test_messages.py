@@ -62,7 +62,16 @@ def test_shipped_compressed_image_has_the_published_md5() -> None:
     known = _expected()
     text = (MSG_DIR / "CompressedImage.msg").read_text()
     assert _md5(text, "sensor_msgs", known) == COMPRESSED_IMAGE_MD5
-    assert SENSOR_MESSAGE_NAMES == ("CompressedImage",)
+    assert SENSOR_MESSAGE_NAMES == ("CompressedImage", "Range")
+
+
+def test_shipped_range_has_the_md5_of_an_independent_type_store() -> None:
+    """sensor_msgs/Range (the time-of-flight topic): our md5 of the shipped text against the
+    ROS 1 md5 the ``rosbags`` type store computes from its own copy of the definition."""
+    from rosbags.typesys import Stores, get_typestore
+
+    _, md5 = get_typestore(Stores.ROS1_NOETIC).generate_msgdef("sensor_msgs/msg/Range")
+    assert _md5((MSG_DIR / "Range.msg").read_text(), "sensor_msgs", _expected()) == md5
 
 
 def test_independent_md5_reproduces_the_published_std_msgs_sums() -> None:

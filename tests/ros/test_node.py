@@ -324,3 +324,39 @@ def test_shared_operators_are_pooled_and_anyone_can_veto(start_node: Any, bus: B
             sock.sendall(b'{"preference": "L", "operator": "ana"}\n')
             bus.drive(0.1, pose, "S")
         assert set(_settled(bus, t0, time.monotonic(), settle=0.5)) == {(0.0, 0.0)}
+
+
+def test_tof_gap_enters_the_policy_and_a_silent_sensor_stops(start_node: Any, bus: Bus,
+                                                             rospy_client: Any,
+                                                             oracle: Controller) -> None:
+    """--tof: without range readings the robot stands; a reading beyond max_range (nothing
+    ahead) gives the plain policy; a robot close ahead slows it down."""
+    from fepilot.ros.messages import sensor_msgs
+    from fepilot.ros.node import tof_reading
+
+    Range = sensor_msgs().Range
+    pub = rospy_client.Publisher(f"/{ROBOT}/front_center_tof_driver_node/range", Range,
+                                 queue_size=10)
+    try:
+        start_node("--tof")
+        bus.connected()
+        pose = (0.0, 0.0)
+        t0, t1 = bus.drive(1.2, pose, "F")  # poses and Forward, but no range
+        assert set(_settled(bus, t0, t1, settle=0.5)) == {(0.0, 0.0)}
+
+        def drive_with_range(seconds: float, r: float) -> tuple[float, float]:
+            t_start = time.monotonic()
+            while time.monotonic() - t_start < seconds:
+                pub.publish(Range(radiation_type=1, field_of_view=0.436, min_range=0.05,
+                                  max_range=1.2, range=r))
+                bus.drive(0.1, pose, "F")
+            return t_start, time.monotonic()
+
+        t0, t1 = drive_with_range(1.6, 8.19)  # the VL53L0X's out-of-range reading
+        free = _expected(oracle, pose, "F")
+        assert set(_settled(bus, t0, t1)) == {free}
+        t0, t1 = drive_with_range(1.6, 0.14)  # a robot just ahead, standing
+        assert all(v < free[0] for v, _ in _settled(bus, t0, t1))
+    finally:
+        pub.unregister()
+    assert tof_reading(8.19, 0.05, 1.2) == math.inf and tof_reading(-math.inf, 0.05, 1.2) == 0.05

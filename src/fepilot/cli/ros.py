@@ -56,6 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
                    help="without a gesture driver: stop (default) or let the agent follow the "
                    "lane on its own")
     add_operator_arguments(p)
+    p.add_argument("--tof", action="store_true",
+                   help="read the front time-of-flight sensor (/NAME/front_center_tof_driver_node"
+                   "/range): the gap to the robot ahead enters the policy, and a range older "
+                   "than --pose-timeout stops the robot (docs/fleet.md)")
     p.add_argument("--gesture-topic", default="/gesture_command", metavar="TOPIC",
                    help="std_msgs/String topic of the gestures (default /gesture_command)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -88,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     config = NodeConfig(robot=args.robot, pose_timeout_s=args.pose_timeout,
                         gesture_timeout_s=args.gesture_timeout, safe_mode=args.safe_mode,
                         gesture_topic=args.gesture_topic, perception=args.perception,
-                        operators=args.operators)
+                        operators=args.operators, tof=args.tof)
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if args.perception != "vision" and (args.calibration is not None or args.debug_image):

@@ -68,6 +68,10 @@ class DriveConfig:
     policy : bool
         Compute the whole policy pi*(u|x) every step (for viewers and MCAP); without it only
         the chosen action is computed (the fast path of batch experiments).
+    tof : bool
+        The front range sensor is part of the state (docs/fleet.md): its gap to the robot
+        ahead enters the policy, and a step without a range younger than ``pose_timeout_s``
+        stops the robot, as a stale lane pose does.
     """
 
     pose_timeout_s: float = 0.5
@@ -77,6 +81,7 @@ class DriveConfig:
     shutdown_stops: int = 5
     learn: str = "off"
     policy: bool = True
+    tof: bool = False
 
     def __post_init__(self) -> None:
         for key in ("pose_timeout_s", "d_limit_m", "phi_limit_rad"):

@@ -9,7 +9,9 @@ live here, once:
 - a lane pose is accepted only if d and phi are finite and plausible (|d| <= ``d_limit_m``,
   |phi| <= ``phi_limit_rad``); a NaN or absurd pose never reaches the controller, it counts as
   no pose;
-- no accepted pose for longer than ``pose_timeout_s`` -> (0, 0);
+- no accepted pose for longer than ``pose_timeout_s`` -> (0, 0); with ``tof``, the same for the
+  front range (:meth:`DriveLoop.on_range`), whose gap to the robot ahead enters the policy
+  (docs/fleet.md);
 - a pose source that reports "unknown" (:meth:`DriveLoop.on_pose_unknown`) -> the
   ``on_unknown`` reaction (stop, or the command at the last pose slowed down), until the next
   accepted pose;
@@ -58,6 +60,7 @@ from fepilot.rover.env_model import (
     LearnedLaneModelConfig,
     nominal_theta_dict,
 )
+from fepilot.rover.gap import Obstacle
 from fepilot.rover.preferences import Preference
 
 __all__ = [
@@ -78,8 +81,8 @@ _log = logging.getLogger("fepilot.drive")
 
 #: Columns every loop's log.csv has beyond the authors' and ours (RunLog.COLUMNS).
 STEP_COLUMNS: tuple[str, ...] = ("pose_age_s", "known", "reason", "pred_d", "pred_phi",
-                                  "operators", "veto")
-_ZERO_REASONS = ("no_pose", "stale_pose", "unknown_pose")
+                                  "operators", "veto", "gap")
+_ZERO_REASONS = ("no_pose", "stale_pose", "unknown_pose", "stale_range")
 
 
 def environment_model(dt: float, learn: str = "off",
@@ -178,7 +181,8 @@ class Step:
     ``reason`` is ``"control"`` (the policy chose), ``"stop"`` (Stop preference), ``"no_pose"``
     (no accepted pose yet), ``"stale_pose"`` (older than the timeout), ``"unknown_pose"`` (the
     pose source said it does not know; the ``on_unknown`` reaction shaped the command),
-    ``"invalid"`` (the controller failed or gave a non-finite command) or ``"shutdown"``.
+    ``"invalid"`` (the controller failed or gave a non-finite command), ``"stale_range"``
+    (with ``tof``: no front range younger than the pose timeout) or ``"shutdown"``.
 
     Attributes
     ----------
@@ -227,6 +231,7 @@ class Step:
     context: EnvContext | None = field(default=None, repr=False)
     operators: tuple[OperatorState, ...] = ()
     veto: tuple[str, ...] = ()
+    gap: float | None = None
 
     @property
     def moving(self) -> bool:
@@ -291,6 +296,10 @@ class DriveLoop:
         self._t_pose: float | None = None
         self._kappa = 0.0
         self._kappa_ahead: tuple[float, ...] = ()
+        self._range: float | None = None  # the front range (m; inf: nothing ahead)
+        self._t_range: float | None = None
+        self._range_rate = 0.0
+        self.ranges_rejected = 0
         self._fresh = False  # a pose arrived since the last step
         self._unknown = False
         self._t0 = self._clock()
@@ -362,6 +371,25 @@ class DriveLoop:
                               level="warning")
         return ok
 
+    def on_range(self, r: float, now: float | None = None) -> bool:
+        """A front range arrived (m; inf: nothing within range). NaN or a negative value is
+        rejected (returns False) and counts as no reading."""
+        t = self._now(now)
+        r = float(r)
+        if not (r >= 0.0):  # NaN too
+            with self._lock:
+                self.ranges_rejected += 1
+            return False
+        with self._lock:
+            last, t_last = self._range, self._t_range
+            if (last is not None and t_last is not None and math.isfinite(last)
+                    and math.isfinite(r) and t > t_last):  # g_dot, smoothed by halves
+                self._range_rate = 0.5 * self._range_rate + 0.5 * (r - last) / (t - t_last)
+            elif not math.isfinite(r):
+                self._range_rate = 0.0
+            self._range, self._t_range = r, t
+        return True
+
     def on_pose_unknown(self, now: float | None = None) -> None:
         """The pose source reports that it does not know the pose (e.g. the camera estimator's
         evidence is too weak): the ``on_unknown`` reaction from the next step until a pose is
@@ -410,6 +438,7 @@ class DriveLoop:
         with self._lock:
             pose, t_pose, unknown, fresh = self._pose, self._t_pose, self._unknown, self._fresh
             kappa, ahead = self._kappa, self._kappa_ahead
+            gap, t_gap, gap_rate = self._range, self._t_range, self._range_rate
             self._fresh = False
             k = self._steps
             self._steps += 1
@@ -436,13 +465,18 @@ class DriveLoop:
             reason = "stale_pose"
         elif unknown and self.config.on_unknown.mode == "stop":
             reason = "unknown_pose"
+        elif self.config.tof and (gap is None or t_gap is None
+                                  or t - t_gap > self.config.pose_timeout_s):
+            reason = "stale_range"
         else:
             used = pose
             reason = "unknown_pose" if unknown else (
                 "stop" if pref is Preference.STOP else "control")
             try:
                 x = np.array(pose)
-                v, omega, policy = self._decide(x, pref, ctx, log_q)
+                obstacle = (None if not self.config.tof or gap is None else Obstacle.of(
+                    gap, gap_rate, float(self._u_hist[0, 0]) * math.cos(x[1])))
+                v, omega, policy = self._decide(x, pref, ctx, log_q, obstacle)
                 if log_q is not None and policy is not None and reason == "control":
                     self.team.observe(ops, policy.loss)  # trust by free energy (docs/trust.md)
                 barrier = (policy.barrier if policy is not None and (v, omega) == policy.chosen
@@ -468,7 +502,8 @@ class DriveLoop:
             self._last = None
         self._u_hist = np.vstack([u[None, :], self._u_hist[:-1]])
         result = Step(t - self._t0, k, float(v), float(omega), pref, bool(barrier), reason,
-                      used, age, policy, pose, pred, learned, ctx, states, veto)
+                      used, age, policy, pose, pred, learned, ctx, states, veto,
+                      gap if self.config.tof else None)
         self._record(t, result, csv_extra, truth, jpeg)
         return result
 
@@ -496,16 +531,16 @@ class DriveLoop:
         return len(ops) > 1 or (self.team.learned and len(ops) == 1)
 
     def _decide(self, x: NDArray[np.float64], pref: Preference, ctx: EnvContext | None,
-                log_q: NDArray[np.float64] | None = None
+                log_q: NDArray[np.float64] | None = None, obstacle: Obstacle | None = None,
                 ) -> tuple[float, float, RoverPolicy | None]:
         """The command for pose x, and the policy when the config asks for it (always with a
-        pooled ``log_q``)."""
+        pooled ``log_q``); ``obstacle``: the front range's gap (docs/fleet.md)."""
         ctrl = self.controller
         if not self.config.policy and log_q is None:
-            v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx)
+            v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx, obstacle=obstacle)
             return v, omega, None
         # pi*(u|x) (Eq. optimal_integrated_policy), with the pooled q(u|x) when given
-        pol = ctrl.policy(x, pref, context=ctx, log_q_u=log_q)
+        pol = ctrl.policy(x, pref, context=ctx, log_q_u=log_q, obstacle=obstacle)
         v, omega = pol.chosen
         if pol.bypassed:
             return v, omega, pol
@@ -513,7 +548,7 @@ class DriveLoop:
             i = int(sample_index(pol.log_probs, self.rng))
             v, omega = float(pol.actions[i, 0]), float(pol.actions[i, 1])
         elif ctrl.params.sampler == "langevin" and log_q is None:  # docs/langevin.md
-            v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx)
+            v, omega = ctrl.act(x, pref, rng=self.rng, context=ctx, obstacle=obstacle)
         return v, omega, pol
 
     def _learn(self, x_next: NDArray[np.float64], now: float) -> bool:
@@ -606,5 +641,6 @@ class DriveLoop:
             "operators": (json.dumps([o.to_dict() for o in s.operators], separators=(",", ":"))
                           if s.operators else None),
             "veto": " ".join(s.veto) if s.veto else None,
+            "gap": s.gap,
             **self.theta(),
         }

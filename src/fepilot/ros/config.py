@@ -56,6 +56,9 @@ class NodeConfig:
     operators : str
         ``"single"`` (one driver at a time) or ``"shared"`` (the gesture topic and every link
         connection pooled, docs/pooling.md).
+    tof : bool
+        Read the front time-of-flight sensor (``tof_topic``): its gap to the robot ahead enters
+        the policy, and a range older than ``pose_timeout_s`` stops the robot (docs/fleet.md).
     """
 
     robot: str
@@ -70,6 +73,7 @@ class NodeConfig:
     phi_limit_rad: float = math.pi
     perception: str = "lane-filter"
     operators: str = "single"
+    tof: bool = False
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.robot):
@@ -98,7 +102,13 @@ class NodeConfig:
         """The safety rules of this node for the drive loop."""
         return DriveConfig(pose_timeout_s=self.pose_timeout_s, d_limit_m=self.d_limit_m,
                            phi_limit_rad=self.phi_limit_rad, shutdown_stops=self.shutdown_stops,
-                           learn=learn)
+                           learn=learn, tof=self.tof)
+
+    @property
+    def tof_topic(self) -> str:
+        """``/NAME/front_center_tof_driver_node/range`` (sensor_msgs/Range, Duckietown's
+        ``tof_driver``)."""
+        return f"/{self.robot}/front_center_tof_driver_node/range"
 
     @property
     def lane_pose_topic(self) -> str:

@@ -3,7 +3,7 @@
 duckietown_msgs is not packaged outside Duckietown's images, and sensor_msgs is one more system
 package, so this module builds their classes the way catkin does: genmsg parses the .msg files
 of ``fepilot/ros/msg/`` (copies of the definitions in Duckietown's dt-ros-commons and, for
-sensor_msgs/CompressedImage, ROS common_msgs 1.13; origins in ``msg/SOURCE.md``) and genpy
+sensor_msgs/CompressedImage and Range, ROS common_msgs 1.13; origins in ``msg/SOURCE.md``) and genpy
 generates the Python source, which is executed into a private module. The ROS md5 sum of each
 class is then, by construction, the one a real Duckiebot computes; the dependencies
 (std_msgs/Header, std_msgs/ColorRGBA) come from the installed std_msgs.
@@ -28,7 +28,7 @@ MSG_DIR: Path = Path(__file__).resolve().with_name("msg")
 #: The duckietown_msgs types this package ships.
 MESSAGE_NAMES: tuple[str, ...] = ("LanePose", "Twist2DStamped", "LEDPattern", "WheelsCmdStamped")
 #: The sensor_msgs types this package ships.
-SENSOR_MESSAGE_NAMES: tuple[str, ...] = ("CompressedImage",)
+SENSOR_MESSAGE_NAMES: tuple[str, ...] = ("CompressedImage", "Range")
 _PACKAGES: dict[str, str] = {**dict.fromkeys(MESSAGE_NAMES, "duckietown_msgs"),
                              **dict.fromkeys(SENSOR_MESSAGE_NAMES, "sensor_msgs")}
 _STD_DEPENDENCIES: tuple[str, ...] = ("Header", "ColorRGBA")
@@ -54,6 +54,7 @@ class SensorMsgs:
     """The generated sensor_msgs classes (genpy ``Message`` subclasses)."""
 
     CompressedImage: Any
+    Range: Any
 
 
 def _context() -> tuple[Any, dict[str, list[str]]]:

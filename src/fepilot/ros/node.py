@@ -18,6 +18,7 @@ the frame on ``~debug/image/compressed``.
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -62,6 +63,18 @@ _RGBA: dict[str, tuple[float, float, float, float]] = {
     "white": (1.0, 1.0, 1.0, 1.0),
     "red": (1.0, 0.0, 0.0, 1.0),
 }
+
+
+def tof_reading(r: float, min_range: float, max_range: float) -> float:
+    """The gap (m) a ``sensor_msgs/Range`` reading means: beyond ``max_range`` (or +inf)
+    nothing ahead, inf; below ``min_range`` (or -inf, REP 117's "too close to quantify") the
+    minimum; NaN stays NaN (the drive loop rejects it)."""
+    r = float(r)
+    if math.isnan(r):
+        return r
+    if r > max_range:
+        return math.inf
+    return max(r, float(min_range))
 
 
 @dataclass(frozen=True)
@@ -228,6 +241,14 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
         else:
             rospy.Subscriber(config.lane_pose_topic, msgs.LanePose, _on_pose, queue_size=1)
         rospy.Subscriber(config.gesture_topic, std_msgs.String, _on_gesture, queue_size=10)
+        if config.tof:
+            sensor = sensor_msgs()
+
+            def _on_range(msg: Any) -> None:
+                loop.on_range(tof_reading(msg.range, msg.min_range, msg.max_range))
+
+            rospy.Subscriber(config.tof_topic, sensor.Range, _on_range, queue_size=1)
+            _say(f"time-of-flight: {config.tof_topic}")
         if options.link_port is not None:
             server = LinkServer(inbox, host=options.link_host, port=options.link_port,
                                 token=options.link_token).start()

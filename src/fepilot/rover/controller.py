@@ -313,13 +313,15 @@ class Controller:
 
     def policy(self, x: ArrayLike, preference: Preference | str,
                context: EnvContext | None = None,
-               log_q_u: ArrayLike | None = None) -> RoverPolicy:
+               log_q_u: ArrayLike | None = None,
+               obstacle: Obstacle | None = None) -> RoverPolicy:
         """pi*(u|x) with all its terms, for one state x = [d, phi] and a preference.
 
         ``context`` (previous command, road curvature) matters only to a learned environment
         model. ``log_q_u`` (M,), a normalized log q(u|x) over the action set (several operators
         pooled, docs/pooling.md), replaces the preference's; the preference still gives u_ref,
-        the barrier flag and the Stop bypass.
+        the barrier flag and the Stop bypass. ``obstacle``: the front sensor's gap to the robot
+        ahead; its cost c_gap(g') joins the loss (reported in ``action_cost``; docs/fleet.md).
         """
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
@@ -338,10 +340,13 @@ class Controller:
                                         + self._lookahead.expected(xs[None, :], pref, context))
         constrained, fallback = self._constrained(prior, xs[None, :], context, mu_p)
         lq = constrained[0]
-        loss = terms.loss[0]
+        gap = (np.zeros(self.M) if obstacle is None
+               else self.gap_loss(xs[None, :], obstacle)[0])  # (Eq. gap_cost)
+        loss = terms.loss[0] + gap
         pi = integrated_policy(lq, loss)  # pi* = q exp(-l~)/Z (Eq. optimal_integrated_policy)
         # The same argmax as ``act`` (which may take the fast path), ties included.
-        index = (self._argmax_index(xs, pref) if self._quadratic and log_q_u is None
+        index = (self._argmax_index(xs, pref)
+                 if self._quadratic and log_q_u is None and obstacle is None
                  else int(argmax_index(pi.log_probs)))
         bypassed = pref is Preference.STOP
         chosen = (0.0, 0.0) if bypassed else (
@@ -349,7 +354,7 @@ class Controller:
         return RoverPolicy(
             actions=self.actions, log_q_u=lq, mu_p=mu_p[0], mu_q=mu_q[0],
             kl=terms.kl[0], expected_cost=terms.expected_cost[0],
-            action_cost=terms.action_cost[0] + terms.exploration[0], loss=loss,
+            action_cost=terms.action_cost[0] + terms.exploration[0] + gap, loss=loss,
             log_probs=pi.log_probs, log_Z=float(pi.log_Z), index=-1 if bypassed else index,
             chosen=chosen, barrier=self.barrier(xs, pref, chosen, context),
             u_ref=self.u_ref(pref), preference=pref,
@@ -507,17 +512,25 @@ class Controller:
         preference: Preference | str,
         rng: np.random.Generator | None = None,
         context: EnvContext | None = None,
+        obstacle: Obstacle | None = None,
     ) -> tuple[float, float]:
         """The command (v, omega) for lane pose x = [d, phi] and a preference.
 
         Stop bypasses the policy and returns exactly (0.0, 0.0). The command is never NaN: a
         non-finite state raises ``ValueError``. ``context`` matters only to a learned
-        environment model.
+        environment model; ``obstacle`` is the front sensor's gap (docs/fleet.md).
         """
         xs = _check_states(x, batch=False)
         pref = Preference.parse(preference)
         if pref is Preference.STOP:
             return (0.0, 0.0)
+        if obstacle is not None:  # the gap's cost joins the loss (Eq. gap_cost)
+            if self.params.sampler == "langevin":
+                raise ValueError("the gap cost works with the grid samplers (argmax, random)")
+            log_probs = self.log_policy_batch(xs[None, :], pref, context, obstacle)[0]
+            index = (int(sample_index(log_probs, rng if rng is not None else self._rng))
+                     if self.params.sampler == "random" else int(argmax_index(log_probs)))
+            return (float(self.actions[index, 0]), float(self.actions[index, 1]))
         if self.params.sampler == "langevin":  # continuous pi* on the box (docs/langevin.md)
             res = langevin_run(self, xs, pref, rng if rng is not None else self._rng,
                                langevin_config(self))
