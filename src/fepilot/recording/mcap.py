@@ -6,6 +6,10 @@ grid) use our own small schemas, plottable in Foxglove's Plot panel (e.g. ``/lan
 ``/policy.prob[:]``); images use Foxglove's ``foxglove.CompressedImage`` (JPEG camera frames, a PNG
 heat map of the policy over the (v, omega) grid) and events use ``foxglove.Log``.
 
+The records themselves (:class:`JsonRecorder`: message building, validation, the heat map) are
+shared with the live Foxglove stream (:class:`fepilot.recording.foxglove.FoxgloveLive`), which
+publishes the same topics with the same schemas (:data:`TOPICS`, :data:`SCHEMAS`).
+
 Flush-safety: the writer closes its current chunk and flushes the file at most every
 ``flush_interval_s`` seconds (0: after every message), so a process that dies loses at most that
 much; :func:`read_messages` reads such an unfinished file (no summary section) up to its last
@@ -33,7 +37,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from numpy.typing import ArrayLike
 
-__all__ = ["TOPICS", "McapLog", "McapMessage", "read_messages"]
+__all__ = ["SCHEMAS", "TOPICS", "JsonRecorder", "McapLog", "McapMessage", "read_messages"]
 
 #: Topic of each channel that :class:`McapLog` writes.
 TOPICS: dict[str, str] = {
@@ -69,7 +73,8 @@ def _object(title: str, description: str, props: dict[str, Any]) -> dict[str, An
     }
 
 
-_SCHEMAS: dict[str, dict[str, Any]] = {
+#: JSON schema of each message type, by schema name (what each channel declares).
+SCHEMAS: dict[str, dict[str, Any]] = {
     "fepilot.LanePose": _object(
         "fepilot.LanePose",
         "Lane pose (d, phi): lateral offset (m, left positive) and heading error (rad)",
@@ -156,90 +161,24 @@ def _stamp(t_ns: int) -> dict[str, int]:
     return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
 
 
-class McapLog:
-    """An MCAP file of one run, written as the run goes.
+class JsonRecorder:
+    """The records of a run as JSON messages on the :data:`TOPICS` channels.
 
-    Parameters
-    ----------
-    path
-        Output file; its parent directory is created.
-    flush_interval_s
-        Longest time (s) between flushes to disk; 0 flushes after every message.
-    jpeg_quality
-        JPEG quality (1..100) of camera frames.
-    compression
-        Chunk compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
-    metadata
-        Optional string key/values stored as the file's ``fepilot`` metadata record.
-
-    Notes
-    -----
-    Times ``t`` are seconds (>= 0) on the run's own clock (simulated time, or wall time since
-    the epoch on a robot); they become the messages' log and publish times. The methods are
-    thread-safe.
+    Every method builds its message (validated, non-finite numbers as null) and hands it to
+    :meth:`_write`, which a subclass implements: :class:`McapLog` writes a file,
+    :class:`fepilot.recording.foxglove.FoxgloveLive` streams it to Foxglove. ``jpeg_quality``
+    (1..100) is the JPEG quality of :meth:`image`.
     """
 
-    def __init__(
-        self,
-        path: str | Path,
-        *,
-        flush_interval_s: float = 1.0,
-        jpeg_quality: int = 85,
-        compression: str = "zstd",
-        metadata: Mapping[str, str] | None = None,
-    ) -> None:
-        if not (math.isfinite(flush_interval_s) and flush_interval_s >= 0):
-            raise ValueError(f"flush_interval_s must be >= 0, got {flush_interval_s!r}")
-        if not 1 <= int(jpeg_quality) <= 100:
-            raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality!r}")
-        if compression not in _COMPRESSIONS:
-            raise ValueError(
-                f"unknown compression {compression!r}: expected one of {sorted(_COMPRESSIONS)}"
-            )
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.flush_interval_s = float(flush_interval_s)
-        self.jpeg_quality = int(jpeg_quality)
-        self._lock = threading.Lock()
-        self._file: IO[bytes] = open(self.path, "wb")
-        self._writer = Writer(self._file, compression=_COMPRESSIONS[compression])
-        self._writer.start(profile="", library="fepilot")
-        self._channels: dict[str, int] = {}
-        self._schema_ids: dict[str, int] = {}
-        self._closed = False
-        self._last_flush = time.monotonic()
-        self.messages_written = 0
-        if metadata:
-            self._writer.add_metadata("fepilot", {str(k): str(v) for k, v in metadata.items()})
-        self._writer.flush()  # the header is on disk from the start
-
-    # -- channels ------------------------------------------------------------------------
-    def _channel(self, topic: str, schema: str) -> int:
-        key = f"{topic}\0{schema}"
-        cid = self._channels.get(key)
-        if cid is None:
-            sid = self._schema_ids.get(schema)
-            if sid is None:
-                data = json.dumps(_SCHEMAS[schema]).encode()
-                sid = self._writer.register_schema(schema, SchemaEncoding.JSONSchema, data)
-                self._schema_ids[schema] = sid
-            cid = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
-            self._channels[key] = cid
-        return cid
+    jpeg_quality: int = 85
 
     def _write(self, topic: str, schema: str, t: float, payload: Mapping[str, Any]) -> None:
-        t_ns = self._time_ns(t)
-        data = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
-        with self._lock:
-            if self._closed:
-                raise ValueError(f"McapLog {self.path} is closed")
-            cid = self._channel(topic, schema)
-            self._writer.add_message(cid, log_time=t_ns, data=data, publish_time=t_ns)
-            self.messages_written += 1
-            now = time.monotonic()
-            if now - self._last_flush >= self.flush_interval_s:
-                self._writer.flush()
-                self._last_flush = now
+        """Deliver one message on ``topic`` (schema name ``schema``) at time ``t`` (s)."""
+        raise NotImplementedError
+
+    def _wants(self, topic: str) -> bool:
+        """Whether a message on ``topic`` would go anywhere (images are encoded only then)."""
+        return True
 
     @staticmethod
     def _time_ns(t: float) -> int:
@@ -319,7 +258,8 @@ class McapLog:
             "barrier": None if barrier is None else bool(barrier),
         }
         self._write(TOPICS["policy"], "fepilot.Policy", t, payload)
-        if heatmap and a.shape[0] > 0 and np.all(np.isfinite(a)):
+        if (heatmap and a.shape[0] > 0 and np.all(np.isfinite(a))
+                and self._wants(TOPICS["policy_heatmap"])):
             png = _policy_png(a, p)
             self._image_bytes(t, png, "png", TOPICS["policy_heatmap"], "policy")
 
@@ -336,6 +276,8 @@ class McapLog:
         if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
             raise ValueError(f"image must be uint8 (H, W, 3) BGR or (H, W), got {img.dtype} "
                              f"{img.shape}")
+        if not self._wants(topic):
+            return
         import cv2  # lazily: a log without images needs no OpenCV
 
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
@@ -378,6 +320,8 @@ class McapLog:
             self.jpeg(t, jpeg)
 
     def _image_bytes(self, t: float, data: bytes, fmt: str, topic: str, frame_id: str) -> None:
+        if not self._wants(topic):
+            return
         payload = {
             "timestamp": _stamp(self._time_ns(t)),
             "frame_id": frame_id,
@@ -393,6 +337,92 @@ class McapLog:
         payload = {"timestamp": _stamp(self._time_ns(t)), "level": _LOG_LEVELS[level],
                    "message": str(message), "name": name, "file": "", "line": 0}
         self._write(TOPICS["log"], "foxglove.Log", t, payload)
+
+
+class McapLog(JsonRecorder):
+    """An MCAP file of one run, written as the run goes.
+
+    Parameters
+    ----------
+    path
+        Output file; its parent directory is created.
+    flush_interval_s
+        Longest time (s) between flushes to disk; 0 flushes after every message.
+    jpeg_quality
+        JPEG quality (1..100) of camera frames.
+    compression
+        Chunk compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
+    metadata
+        Optional string key/values stored as the file's ``fepilot`` metadata record.
+
+    Notes
+    -----
+    Times ``t`` are seconds (>= 0) on the run's own clock (simulated time, or wall time since
+    the epoch on a robot); they become the messages' log and publish times. The methods are
+    thread-safe.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        flush_interval_s: float = 1.0,
+        jpeg_quality: int = 85,
+        compression: str = "zstd",
+        metadata: Mapping[str, str] | None = None,
+    ) -> None:
+        if not (math.isfinite(flush_interval_s) and flush_interval_s >= 0):
+            raise ValueError(f"flush_interval_s must be >= 0, got {flush_interval_s!r}")
+        if not 1 <= int(jpeg_quality) <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality!r}")
+        if compression not in _COMPRESSIONS:
+            raise ValueError(
+                f"unknown compression {compression!r}: expected one of {sorted(_COMPRESSIONS)}"
+            )
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.flush_interval_s = float(flush_interval_s)
+        self.jpeg_quality = int(jpeg_quality)
+        self._lock = threading.Lock()
+        self._file: IO[bytes] = open(self.path, "wb")
+        self._writer = Writer(self._file, compression=_COMPRESSIONS[compression])
+        self._writer.start(profile="", library="fepilot")
+        self._channels: dict[str, int] = {}
+        self._schema_ids: dict[str, int] = {}
+        self._closed = False
+        self._last_flush = time.monotonic()
+        self.messages_written = 0
+        if metadata:
+            self._writer.add_metadata("fepilot", {str(k): str(v) for k, v in metadata.items()})
+        self._writer.flush()  # the header is on disk from the start
+
+    # -- channels ------------------------------------------------------------------------
+    def _channel(self, topic: str, schema: str) -> int:
+        key = f"{topic}\0{schema}"
+        cid = self._channels.get(key)
+        if cid is None:
+            sid = self._schema_ids.get(schema)
+            if sid is None:
+                data = json.dumps(SCHEMAS[schema]).encode()
+                sid = self._writer.register_schema(schema, SchemaEncoding.JSONSchema, data)
+                self._schema_ids[schema] = sid
+            cid = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
+            self._channels[key] = cid
+        return cid
+
+    def _write(self, topic: str, schema: str, t: float, payload: Mapping[str, Any]) -> None:
+        t_ns = self._time_ns(t)
+        data = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+        with self._lock:
+            if self._closed:
+                raise ValueError(f"McapLog {self.path} is closed")
+            cid = self._channel(topic, schema)
+            self._writer.add_message(cid, log_time=t_ns, data=data, publish_time=t_ns)
+            self.messages_written += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self.flush_interval_s:
+                self._writer.flush()
+                self._last_flush = now
 
     def attach(
         self, t: float, name: str, data: bytes | str, media_type: str = "text/plain"
