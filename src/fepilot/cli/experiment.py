@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from fepilot.cli.foxglove import add_foxglove_argument, foxglove_address
 from fepilot.cli.learning import add_learning_arguments, learning_overrides
 
 
@@ -88,6 +89,12 @@ def register(subparsers: Any) -> None:
                    help="horizon only: drive the lap with the curvature preview (the road's "
                    "curvature in the model and ahead in the look-ahead; docs/horizon.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_foxglove_argument(p, "straight and lap runs (one after the other, paced: implies "
+                          "--realtime 1 unless given)")
+    p.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None,
+                   metavar="FACTOR", help="straight and lap: pace the runs so that simulated "
+                   "time runs at wall time (FACTOR 2: twice as fast; default: as fast as "
+                   "possible, or 1 with --foxglove)")
     add_learning_arguments(p)
     p.set_defaults(func=run)
 
@@ -101,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
         ("speed_gain", args.speed_gain), ("turn_gain", args.turn_gain), ("lag_v", args.lag_v),
         ("lag_omega", args.lag_omega), ("trim", args.trim), ("delay", args.delay))
         if value is not None}
+    if (args.foxglove is not None or args.realtime is not None) and args.kind not in (
+            "straight", "lap"):
+        raise ValueError("--foxglove and --realtime apply to the straight and lap experiments")
     if args.kind == "adapt":
         return _adapt(args, vehicle)
     if args.kind == "safety":
@@ -151,13 +161,33 @@ def run(args: argparse.Namespace) -> int:
         clockwise=args.clockwise, figures=args.figures, progress=not args.quiet,
         mcap=args.mcap, learn=args.learn,
         env_model=None if args.env_model is None else str(args.env_model), vehicle=vehicle,
+        realtime=args.realtime if args.foxglove is None or args.realtime is not None else 1.0,
     )
-    report = run_campaign(spec)
+    if args.foxglove is None:
+        report = run_campaign(spec)
+    else:
+        report = _streamed(spec, args.foxglove, implied=args.realtime is None)
     print(report.text)
     if args.compare_paper:
         print()
         print(report.compare_paper())
     return 0
+
+
+def _streamed(spec: Any, address: str, implied: bool) -> Any:
+    """``run_campaign`` with a live Foxglove stream of every run (closed at the end)."""
+    from fepilot.experiments.campaign import run_campaign
+    from fepilot.recording.foxglove import FoxgloveLive
+
+    host, port = foxglove_address(address, "experiment")
+    with FoxgloveLive(host, port) as stream:
+        print(f"fepilot experiment: Foxglove server {stream.url} (open it in Foxglove, "
+              "layout docs/foxglove-layout.json)", flush=True)
+        print(f"  pacing          simulated time at {spec.realtime:g} x wall time"
+              + (" (--realtime 1, implied by --foxglove)" if implied else ""), flush=True)
+        if spec.runs > 1:
+            print(f"  streaming       the {spec.runs} runs one after the other", flush=True)
+        return run_campaign(spec, stream=stream)
 
 
 def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:

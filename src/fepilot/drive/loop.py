@@ -50,7 +50,7 @@ from fepilot.drive.config import DriveConfig
 from fepilot.drive.team import OperatorState, Team
 from fepilot.human.scripted import Schedule
 from fepilot.recording.csvlog import RunLog
-from fepilot.recording.mcap import McapLog
+from fepilot.recording.sinks import RecordSink
 from fepilot.rover.controller import Controller, RoverPolicy
 from fepilot.rover.env_model import (
     EnvContext,
@@ -253,8 +253,11 @@ class DriveLoop:
         :meth:`on_gesture` needs an inbox (a source with ``submit``).
     rng : numpy.random.Generator, optional
         For ``sampler = "random"`` and ``"langevin"``.
-    mcap : McapLog, optional
-        Receives every pose, preference, command, policy, model prediction and safety event.
+    mcap : RecordSink, optional
+        Receives every pose, preference, command, policy, model prediction and safety event:
+        an :class:`~fepilot.recording.mcap.McapLog`, a live
+        :class:`~fepilot.recording.foxglove.FoxgloveLive` stream, or several of them
+        (:class:`~fepilot.recording.sinks.Sinks`).
     csv : RunLog, optional
         Receives one row per step (columns :data:`STEP_COLUMNS` and the model's ``theta_*``
         must be among its columns).
@@ -272,7 +275,7 @@ class DriveLoop:
         config: DriveConfig | None = None,
         preferences: PreferenceSource | None = None,
         rng: np.random.Generator | None = None,
-        mcap: McapLog | None = None,
+        mcap: RecordSink | None = None,
         csv: RunLog | None = None,
         clock: Any = None,
     ) -> None:

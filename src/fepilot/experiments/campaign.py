@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fepilot.drive.config import LEARN_MODES, SafeReaction
 from fepilot.drive.loop import environment_model
@@ -19,6 +20,9 @@ from fepilot.human.scripted import Schedule, load_scenario
 from fepilot.rover.controller import Controller
 from fepilot.rover.params import load_preset
 from fepilot.sim.vehicle import SensingNoise, VehicleConfig
+
+if TYPE_CHECKING:
+    from fepilot.recording.foxglove import FoxgloveLive
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,7 @@ class CampaignSpec:
     learn: str = "off"
     env_model: str | None = None
     vehicle: dict[str, float] = field(default_factory=dict)
+    realtime: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -55,6 +60,9 @@ class CampaignSpec:
             raise ValueError(f"--duration must be positive, got {self.duration}")
         if self.learn not in LEARN_MODES:
             raise ValueError(f"--learn must be one of {LEARN_MODES}, got {self.learn!r}")
+        if self.realtime is not None and not (math.isfinite(self.realtime)
+                                              and self.realtime > 0):
+            raise ValueError(f"--realtime must be a positive factor, got {self.realtime}")
         if self.figures not in (None, "all", "first", "none"):
             raise ValueError(f"figures must be all, first or none, got {self.figures!r}")
 
@@ -96,8 +104,13 @@ class CampaignReport:
         return compare_paper(self.summary if len(self.metrics) > 1 else self.metrics[0])
 
 
-def run_campaign(spec: CampaignSpec) -> CampaignReport:
-    """Run ``spec.runs`` seeded runs, write each one's outputs and the aggregate."""
+def run_campaign(spec: CampaignSpec, stream: FoxgloveLive | None = None) -> CampaignReport:
+    """Run ``spec.runs`` seeded runs, write each one's outputs and the aggregate.
+
+    With ``stream`` every run is published live to Foxglove, one after the other (each run's
+    start is announced on ``/log``, its times continue after the previous run's);
+    ``spec.realtime`` paces them.
+    """
     from tqdm import tqdm
 
     preset = spec.preset or DEFAULT_PRESET[spec.kind]
@@ -116,9 +129,13 @@ def run_campaign(spec: CampaignSpec) -> CampaignReport:
         # every run starts from the same environment model (the prior or the loaded posterior)
         controller = Controller(params, environment_model=environment_model(
             params.dt, spec.learn, spec.env_model))
+        if stream is not None:
+            stream.new_run()
+            stream.log(time.time(), f"run {i + 1} of {spec.runs}: {spec.kind}, seed {seed}")
         result = _run(controller, schedule, kind=spec.kind, duration=duration,  # type: ignore[arg-type]
                       seed=seed, testbed=testbed, sensor=sensor,
-                      safe=SafeReaction(spec.on_unknown), learn=spec.learn)
+                      safe=SafeReaction(spec.on_unknown), learn=spec.learn, stream=stream,
+                      realtime=spec.realtime)
         run_dir = out if spec.runs == 1 else out / f"run_{i:03d}"
         draw = figures == "all" or (figures == "first" and i == 0)
         metrics.append(write_run(result, run_dir, figures=draw, mcap=spec.mcap))

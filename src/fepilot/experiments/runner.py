@@ -11,15 +11,16 @@ from the logged poses after the run (one vectorized ``lane_pose`` call).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fepilot.drive.config import DriveConfig, SafeReaction
-from fepilot.drive.loop import DriveLoop, ScheduledPreferences, ScheduledTeam
+from fepilot.drive.loop import DriveLoop, ScheduledPreferences, ScheduledTeam, Step
 from fepilot.drive.simulated import SimulatedRobot
 from fepilot.experiments.sensors import LaneSensor, make_sensor
 from fepilot.human.scripted import Schedule
@@ -28,6 +29,9 @@ from fepilot.rover.env_model import LearnedLaneModel
 from fepilot.rover.preferences import Preference
 from fepilot.sim.track import Track, TrackGeometry
 from fepilot.sim.vehicle import SensingNoise, Vehicle, VehicleConfig
+
+if TYPE_CHECKING:
+    from fepilot.recording.foxglove import FoxgloveLive
 
 Kind = Literal["straight", "lap"]
 KINDS: tuple[str, ...] = ("straight", "lap")
@@ -147,6 +151,8 @@ def run_experiment(
     progress: Callable[[int], None] | None = None,
     policy_steps: Collection[int] = (),
     operators: Mapping[str, Schedule] | None = None,
+    stream: FoxgloveLive | None = None,
+    realtime: float | None = None,
 ) -> RunResult:
     """Run the closed loop for ``duration`` seconds on the one drive loop
     (:class:`~fepilot.drive.loop.DriveLoop`).
@@ -181,11 +187,20 @@ def run_experiment(
     operators : mapping of str to Schedule, optional
         Several scripted operators present at once, pooled with their trust (docs/pooling.md,
         docs/trust.md); ``schedule`` is then only the run's label.
+    stream : FoxgloveLive, optional
+        A live Foxglove stream the run publishes into as it goes (docs/live.md, "Live
+        Foxglove"): the drive loop's records with the whole policy, the ground truth, the
+        world pose, the track and (while someone watches it) the onboard camera.
+    realtime : float, optional
+        Pace the run so that simulated time runs ``realtime`` times as fast as wall time
+        (1: real time); None runs as fast as it can.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive, got {duration!r}")
+    if realtime is not None and not (math.isfinite(realtime) and realtime > 0):
+        raise ValueError(f"realtime must be a positive factor, got {realtime!r}")
     tb = testbed or Testbed()
     p = controller.params
     if abs(tb.vehicle.period - p.dt) > 1e-9:
@@ -200,8 +215,11 @@ def run_experiment(
     vehicle = Vehicle(tb.vehicle, trk.pose_at(0.0, tb.start_d, tb.start_phi), act_rng)
     robot = SimulatedRobot(trk, vehicle, sen, sense_rng)
     source = ScheduledPreferences(schedule) if operators is None else ScheduledTeam(operators)
-    loop = DriveLoop(controller, DriveConfig(on_unknown=react, learn=learn, policy=False),
-                     source, policy_rng, clock=lambda: 0.0)
+    loop = DriveLoop(controller, DriveConfig(on_unknown=react, learn=learn,
+                                             policy=stream is not None),
+                     source, policy_rng, mcap=stream, clock=lambda: 0.0)
+    watch = _Watch(stream, trk) if stream is not None else None
+    pace_t0 = time.perf_counter()
     team: dict[str, list[tuple[str, float, float, float, float]]] = {
         n: [] for n in (operators or {})}
     absent = ("none", math.nan, math.nan, math.nan, math.nan)
@@ -218,9 +236,11 @@ def run_experiment(
     nan2 = (math.nan, math.nan)
     for k in range(K):
         t = k * p.dt
+        if realtime is not None:  # simulated time t at wall time t / realtime
+            _sleep_until(pace_t0 + t / realtime)
         pose = vehicle.pose
         known = robot.sense(loop, t)
-        s = loop.step(t)
+        s = loop.step(t) if watch is None else watch.step(loop, t, pose)
         held = s.held or (0.0, 0.0)
         g = u_ref_of[s.preference]
         conf = robot.confidence
@@ -244,6 +264,8 @@ def run_experiment(
         path.append(vehicle.path[1:])
         if progress is not None:
             progress(k + 1)
+    if realtime is not None:
+        _sleep_until(pace_t0 + K * p.dt / realtime)
     num = np.array(rows, dtype=np.float64).reshape(K, 12)
     pose_arr = np.array(poses, dtype=np.float64).reshape(K, 3)
     fine = np.concatenate(path)
@@ -278,3 +300,42 @@ def run_experiment(
     return RunResult(arrays, fine, np.asarray(fine_truth.d, dtype=np.float64), trk, schedule,
                      controller, tb, kind, seed, K * p.dt, getattr(sen, "name", "custom"),
                      int(K - np.count_nonzero(num[:, 9])), react, policies, ops)
+
+
+def _sleep_until(deadline: float) -> None:
+    """Sleep until ``time.perf_counter()`` reaches ``deadline`` (no-op when it has)."""
+    delay = deadline - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+
+
+class _Watch:
+    """What a run shows a live Foxglove stream beyond the drive loop's records: the track, the
+    ground truth and world pose of each step, and the onboard camera while someone watches."""
+
+    def __init__(self, stream: FoxgloveLive, track: Track) -> None:
+        from fepilot.recording.mcap import TOPICS
+
+        self.stream, self.track = stream, track
+        self.image_topic = TOPICS["image"]
+        self._camera: Any = None
+        stream.track(track)
+
+    def step(self, loop: DriveLoop, t: float, pose: tuple[float, float, float]) -> Step:
+        """The loop's step at simulated time ``t`` from world pose ``pose``, published."""
+        truth = self.track.lane_pose(*pose)
+        jpeg = self._jpeg(pose) if self.stream.subscribed(self.image_topic) else None
+        s = loop.step(t, truth=(float(truth.d), float(truth.phi)), jpeg=jpeg)
+        self.stream.world_pose(loop.log_time(t), *pose)
+        return s
+
+    def _jpeg(self, pose: tuple[float, float, float]) -> bytes | None:
+        import cv2
+
+        if self._camera is None:
+            from fepilot.sim.camera import Camera, Effects
+
+            self._camera = Camera(effects=Effects.none())
+        frame = self._camera.render(self.track, *pose)
+        ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, self.stream.jpeg_quality])
+        return bytes(buf.tobytes()) if ok else None

@@ -180,8 +180,8 @@ class JsonRecorder:
         """Whether a message on ``topic`` would go anywhere (images are encoded only then)."""
         return True
 
-    @staticmethod
-    def _time_ns(t: float) -> int:
+    def _time_ns(self, t: float) -> int:
+        """A log time (s, finite, >= 0) in integer nanoseconds."""
         t = float(t)
         if not (math.isfinite(t) and t >= 0):
             raise ValueError(f"log time must be finite and >= 0 s, got {t!r}")
