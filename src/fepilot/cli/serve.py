@@ -13,6 +13,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from fepilot.cli.foxglove import add_foxglove_argument, foxglove_address
 from fepilot.cli.learning import (
     add_learning_arguments,
     add_operator_arguments,
@@ -73,6 +74,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--mcap", type=Path, nargs="?", const=BESIDE_LOG, default=None,
                    metavar="FILE", help="also record the run as MCAP (Foxglove): pose, "
                    "preference, policy, command, camera (default FILE: run.mcap in --out)")
+    add_foxglove_argument(p, "the run (the --mcap channels, the robot's world pose, the track)")
     p.add_argument("--open", action="store_true", help="open the console in a web browser")
     p.add_argument("--no-browser", action="store_true",
                    help="do not open a browser (the default; accepted for scripts)")
@@ -104,13 +106,15 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else default_out()
     if args.mcap is not None and str(args.mcap) == BESIDE_LOG:  # --mcap alone: beside log.csv
         args.mcap = out / "run.mcap"
+    fox_host, fox_port = (("127.0.0.1", None) if args.foxglove is None
+                          else foxglove_address(args.foxglove, "serve"))
     config = LiveConfig(
         preset=args.preset, seed=args.seed, duration=args.duration, out=out, track=args.track,
         camera_fps=args.fps, link_host=args.link_host, link_port=args.link_port,
         link_token=args.link_token, timeout_s=args.timeout, safe_mode=args.safe_mode,
         ideal=args.ideal, mcap=args.mcap, perception=args.perception,
         on_unknown=args.on_unknown, learn=args.learn, env_model=args.env_model,
-        operators=args.operators,
+        operators=args.operators, foxglove_host=fox_host, foxglove_port=fox_port,
     )
     token = args.token
     if not args.no_console and token is None and not is_loopback(args.http_host):
@@ -169,6 +173,9 @@ def run(args: argparse.Namespace) -> int:
               + (", env_model.npz" if controller.learnable else ""), flush=True)
         if args.mcap is not None:
             print(f"  MCAP recording  {args.mcap}", flush=True)
+        if system.foxglove is not None:
+            print(f"  Foxglove        {system.foxglove.url} (open it in Foxglove, layout "
+                  "docs/foxglove-layout.json)", flush=True)
         if config.duration != math.inf:
             print(f"  running for     {config.duration:g} s; Ctrl-C stops the robot", flush=True)
         else:

@@ -68,6 +68,9 @@ class LiveConfig:
         The command while the vision estimate is unknown.
     mcap : Path or None
         Also record the run as an MCAP file (lane pose, preference, policy, command, camera).
+    foxglove_host, foxglove_port : str, int or None
+        Also stream the run live to Foxglove from a WebSocket server there (the MCAP channels,
+        the robot's world pose and the track); port 0 picks a free one, None: no stream.
     learn : {"off", "online"}
         Learn the environment model from the run's transitions (docs/learning.md).
     env_model : Path or None
@@ -98,6 +101,8 @@ class LiveConfig:
     perception: str = "truth"
     on_unknown: str = "stop"
     mcap: Path | None = None
+    foxglove_host: str = "127.0.0.1"
+    foxglove_port: int | None = None
     learn: str = "off"
     env_model: Path | None = None
     operators: str = "single"
@@ -137,6 +142,11 @@ class LiveConfig:
                 f"LiveConfig.jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
         if not isinstance(self.link_port, int) or not 0 <= self.link_port <= 65535:
             raise ValueError(f"LiveConfig.link_port must be in 0..65535, got {self.link_port!r}")
+        if self.foxglove_port is not None and (
+                not isinstance(self.foxglove_port, int) or isinstance(self.foxglove_port, bool)
+                or not 0 <= self.foxglove_port <= 65535):
+            raise ValueError(f"LiveConfig.foxglove_port must be in 0..65535, got "
+                             f"{self.foxglove_port!r}")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ValueError(f"LiveConfig.seed must be an integer, got {self.seed!r}")
 

@@ -11,6 +11,9 @@ Threads
   along its sub-step path at that instant, encodes it once and publishes it
   (:class:`~fepilot.live.frames.FrameStream`).
 - **link** (``fepilot-link``): the TCP operator link (:class:`~fepilot.link.server.LinkServer`).
+- **Foxglove** (optional, ``foxglove_port``): the SDK's WebSocket server on its own threads
+  (:class:`~fepilot.recording.foxglove.FoxgloveLive`); the control thread only queues the
+  step's messages for it, and only for channels a viewer subscribed to.
 
 Safety: a stop request (SIGINT/SIGTERM in ``fepilot serve``), the end of ``duration`` or a fault
 in the loop ends the run with a final logged command (0, 0) (``halt = 1``); the log is flushed
@@ -53,7 +56,9 @@ from fepilot.live.clock import Ticker
 from fepilot.live.config import LiveConfig
 from fepilot.live.frames import FrameStream, Pose, RenderFn
 from fepilot.recording.csvlog import TEXT_COLUMNS, RunLog
-from fepilot.recording.mcap import McapLog
+from fepilot.recording.foxglove import FoxgloveLive
+from fepilot.recording.mcap import TOPICS, McapLog
+from fepilot.recording.sinks import fan_out
 from fepilot.rover.controller import Controller
 from fepilot.rover.env_model import LearnedLaneModel
 from fepilot.rover.params import load_preset
@@ -146,6 +151,7 @@ class LiveSystem:
         self._path: list[NDArray[np.float64]] = [np.array([self.start_pose])]
         self.log: RunLog | None = None
         self.mcap: McapLog | None = None
+        self.foxglove: FoxgloveLive | None = None
         self.out = config.out
         self.metrics: dict[str, Any] | None = None
         self._finalized = False
@@ -168,12 +174,17 @@ class LiveSystem:
         return None if self.out is None else self.out / "log.csv"
 
     def open_logs(self) -> None:
-        """Create the output folder, config.toml and log.csv (called by :meth:`start`)."""
+        """Create the output folder, config.toml and log.csv, the MCAP file and the Foxglove
+        stream (called by :meth:`start`)."""
         if self.config.mcap is not None and self.mcap is None:
             self.mcap = McapLog(self.config.mcap, metadata={"run": "live",
                                                             "preset": self.config.preset})
             self.mcap.attach(0.0, "config.toml", self.config_toml())
-            self.loop.mcap = self.mcap
+        if self.config.foxglove_port is not None and self.foxglove is None:
+            self.foxglove = FoxgloveLive(self.config.foxglove_host, self.config.foxglove_port,
+                                         jpeg_quality=self.config.jpeg_quality)
+            self.foxglove.track(self.track, time.time())
+        self.loop.mcap = fan_out(self.mcap, self.foxglove)
         if self.out is None or self.log is not None:
             return
         self.out.mkdir(parents=True, exist_ok=True)
@@ -311,9 +322,11 @@ class LiveSystem:
         status = self.inbox.status()
         truth = self.track.lane_pose(*pose)
         self.robot.sense(self.loop, t, real_time=True)
-        frame = self.frames.latest() if self.mcap is not None else None
+        frame = self.frames.latest() if self._wants_frames() else None
         s = self.loop.step(truth=(truth.d, truth.phi),
                            jpeg=None if frame is None else frame.jpeg)
+        if self.foxglove is not None:
+            self.foxglove.world_pose(self.loop.log_time(), *pose)
         compute_ms = 1e3 * (time.perf_counter() - t_in)
         row = {
             **self.loop.row(s), "time": round(t, 9), "step": self.step_index,
@@ -331,6 +344,11 @@ class LiveSystem:
         snap = self._snapshot(row, status, s, now)
         self.state.publish(snap)
         return snap
+
+    def _wants_frames(self) -> bool:
+        """Whether this step's camera frame goes anywhere (the MCAP file, a Foxglove viewer)."""
+        return self.mcap is not None or (self.foxglove is not None
+                                         and self.foxglove.subscribed(TOPICS["image"]))
 
     def _log_row(self, row: dict[str, Any], s: float) -> None:
         if self.log is not None:
@@ -420,9 +438,12 @@ class LiveSystem:
         self._publish_idle()
         if self.log is not None:
             self.log.close()
+        if self.loop.mcap is not None:  # the final command (0, 0), to the file and viewers
+            self.loop.mcap.command(self.loop.log_time(), 0.0, 0.0, barrier=False)
         if self.mcap is not None:
-            self.mcap.command(self.loop.log_time(), 0.0, 0.0, barrier=False)
             self.mcap.close()
+        if self.foxglove is not None:
+            self.foxglove.close()
         model = self.controller.environment_model
         if self.out is not None and self.config.learn == "online" and isinstance(
                 model, LearnedLaneModel):  # the posterior, for the next run
