@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fepilot.cli.foxglove import add_foxglove_argument, foxglove_address
 from fepilot.cli.learning import (
     add_learning_arguments,
     add_operator_arguments,
@@ -47,6 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
                    help="write an MCAP recording (lane pose, preference, command, policy)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="write config.toml and log.csv (the authors' columns) into DIR")
+    add_foxglove_argument(p, "the node's lane pose, preference, policy, command and events "
+                          "(no world pose or track on a real robot)")
     p.add_argument("--pose-timeout", type=float, default=0.5, metavar="S",
                    help="stop when no finite lane pose arrived for S seconds (default 0.5)")
     p.add_argument("--gesture-timeout", type=float, default=1.0, metavar="S",
@@ -93,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if args.perception != "vision" and (args.calibration is not None or args.debug_image):
         raise ValueError("--calibration and --debug-image apply only to --perception vision")
+    foxglove = None if args.foxglove is None else foxglove_address(args.foxglove, "ros")
     if args.learn == "online" and args.out is None:
         raise ValueError("--learn online needs --out DIR (where env_model.npz is saved)")
     params = load_preset(args.preset, **{**learning_overrides(args), **operator_overrides(args),
@@ -103,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                           link_token=args.link_token, mcap_path=args.mcap, out_dir=args.out,
                           seed=args.seed, duration_s=args.duration,
                           calibration_dir=args.calibration, debug_image=args.debug_image,
-                          learn=args.learn)
+                          learn=args.learn, foxglove=foxglove)
     try:
         return run_node(config, controller, options)
     except RosUnavailableError as exc:

@@ -34,6 +34,7 @@ from fepilot.link.inbox import PreferenceInbox
 from fepilot.link.server import LinkServer
 from fepilot.recording.csvlog import RunLog
 from fepilot.recording.mcap import McapLog
+from fepilot.recording.sinks import fan_out
 from fepilot.ros.calibration import calibration_dir, load_calibration
 from fepilot.ros.config import LED_BARRIER, LED_NORMAL, LedIndicator, NodeConfig
 from fepilot.ros.messages import duckietown_msgs, sensor_msgs
@@ -91,6 +92,9 @@ class NodeOptions:
         ``~debug/image/compressed``.
     learn : {"off", "online"}
         Learn the environment model online (the controller needs a learnable one).
+    foxglove : (str, int) or None
+        Stream the node's records live to Foxglove from a WebSocket server on (host, port)
+        (the MCAP channels; no world pose or track: a real robot knows neither).
     """
 
     link_host: str = "127.0.0.1"
@@ -103,6 +107,7 @@ class NodeOptions:
     calibration_dir: Path | None = None
     debug_image: bool = False
     learn: str = "off"
+    foxglove: tuple[str, int] | None = None
 
 
 def _say(text: str) -> None:
@@ -193,11 +198,16 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
         stop.set()
 
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    mcap = csv = server = camera = None
+    mcap = csv = server = camera = live = None
     try:
         if options.mcap_path is not None:
             mcap = McapLog(options.mcap_path, metadata={"robot": config.robot, "node": "ros"})
             mcap.attach(time.time(), "config.toml", controller.params.to_toml())
+        if options.foxglove is not None:
+            from fepilot.recording.foxglove import FoxgloveLive
+
+            live = FoxgloveLive(*options.foxglove, world=False, name=f"fepilot {config.robot}")
+            _say(f"Foxglove server on {live.url}")
         if options.out_dir is not None:
             out = Path(options.out_dir)
             out.mkdir(parents=True, exist_ok=True)
@@ -206,7 +216,7 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
         inbox = PreferenceInbox(config.gesture_timeout_s, config.safe_mode,
                                 operators=config.operators)
         loop = DriveLoop(controller, config.drive_config(options.learn), inbox,
-                         np.random.default_rng(options.seed), mcap=mcap, csv=csv)
+                         np.random.default_rng(options.seed), mcap=fan_out(mcap, live), csv=csv)
         led = LedIndicator()
 
         rospy.init_node(config.node_name, anonymous=False, disable_signals=True)
@@ -296,6 +306,8 @@ def run_node(config: NodeConfig, controller: Controller, options: NodeOptions) -
             server.stop()
         if mcap is not None:
             mcap.close()
+        if live is not None:
+            live.close()
         if csv is not None:
             csv.close()
         if (options.learn == "online" and options.out_dir is not None
