@@ -308,3 +308,55 @@ def test_realtime_paces_simulated_time() -> None:
     assert len(result) == 5
     with pytest.raises(ValueError, match="realtime"):
         run_experiment(ctrl, load_scenario("lap"), duration=1.0, realtime=0.0)
+
+
+def _panels(node: Any) -> list[str]:
+    """The panel ids of a layout's mosaic tree."""
+    if isinstance(node, str):
+        return [node]
+    assert node["direction"] in ("row", "column")
+    return _panels(node["first"]) + _panels(node["second"])
+
+
+def _references(config: dict[str, Any]) -> list[str]:
+    """Every message path a panel's configuration names (topics, topic.field)."""
+    out = [s["value"] for s in config.get("paths", [])]
+    out += list(config.get("topics", {}))
+    for key in ("topicPath", "topicToRender"):
+        if key in config:
+            out.append(config[key])
+    if "imageMode" in config:
+        out.append(config["imageMode"]["imageTopic"])
+    return out
+
+
+def test_the_shipped_layout_shows_what_we_publish() -> None:
+    import re
+
+    from tests.support import REPO
+
+    layout = json.loads((REPO / "docs" / "foxglove-layout.json").read_text(encoding="utf-8"))
+    panels = _panels(layout["layout"])
+    assert sorted(panels) == sorted(layout["configById"])  # every panel placed and configured
+    kinds = {p.split("!")[0] for p in panels}
+    assert {"Image", "3D", "Plot", "RawMessages", "StateTransitions"} <= kinds
+    with FoxgloveLive("127.0.0.1", 0) as live:
+        schemas = {t: ch.schema_name() for t, ch in live._channels.items()}
+    images = [c["imageMode"]["imageTopic"] for p, c in layout["configById"].items()
+              if p.startswith("Image!")]
+    assert sorted(images) == ["/camera/image", "/policy/heatmap"]
+    assert layout["configById"]["RawMessages!policy"]["topicPath"] == "/policy"
+    assert "/track" in layout["configById"]["3D!map"]["topics"]
+    seen = set()
+    for panel, config in layout["configById"].items():
+        for ref in _references(config):
+            m = re.fullmatch(r"(/[A-Za-z0-9_/]+?)(?:\.([A-Za-z_]+)(\[:\])?)?", ref)
+            assert m is not None, (panel, ref)
+            topic, field = m.group(1), m.group(2)
+            assert topic in schemas, (panel, ref)  # a topic we publish
+            if field is not None:  # a field of its schema
+                schema = {**SCHEMAS, **LIVE_SCHEMAS}[schemas[topic]]
+                assert field in schema["properties"], (panel, ref)
+            seen.add(topic)
+    assert {"/lane_pose", "/lane_pose/truth", "/command", "/policy", "/preference",
+            "/camera/image", "/track"} <= seen
