@@ -62,6 +62,14 @@ def _run(args: list[str], timeout: float = 90) -> subprocess.Popen[str]:
                             stderr=subprocess.PIPE, text=True, env=env)
 
 
+def _rest(proc: subprocess.Popen[str], timeout: float = 60) -> tuple[str, str]:
+    """The rest of the output once the process ended (read through the same buffered files
+    as :func:`_url`, which ``communicate`` would bypass)."""
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.wait(timeout)
+    return proc.stdout.read(), proc.stderr.read()
+
+
 def _url(proc: subprocess.Popen[str], marker: str) -> tuple[str, list[str]]:
     """Read stdout up to the line with ``marker`` and return the ws:// URL on it."""
     assert proc.stdout is not None
@@ -86,7 +94,7 @@ def test_serve_foxglove_streams_and_exits_cleanly(tmp_path: Path) -> None:
             assert wait_until(lambda: len(client.on("/command")) >= 2
                               and len(client.on("/tf")) >= 2, timeout=10)
             assert len(client.on("/track")) == 1
-        stdout, stderr = proc.communicate(timeout=60)
+        stdout, stderr = _rest(proc)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -106,7 +114,7 @@ def test_experiment_foxglove_paces_and_streams(tmp_path: Path) -> None:
             client.subscribe("/command", "/log")
             assert wait_until(lambda: len(client.on("/command")) >= 15, timeout=30)
             stamps = [m.timestamp_ns for m in client.on("/command")]
-        stdout, stderr = proc.communicate(timeout=60)
+        stdout, stderr = _rest(proc)
     finally:
         if proc.poll() is None:
             proc.kill()
