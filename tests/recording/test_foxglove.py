@@ -268,8 +268,16 @@ def test_close_is_idempotent_and_later_records_are_dropped() -> None:
     live.close()
     live.command(1.0, 0.0, 0.0)  # after the end of a run: no error, nothing sent
     assert live.closed and live.messages_sent == 0
-    with socket.socket() as s:  # the port is free again
-        s.bind(("127.0.0.1", port))
+
+    def free() -> bool:
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                return False
+            return True
+
+    assert wait_until(free)  # the server let go of its port (it stops on its own thread)
 
 
 def test_a_busy_port_is_a_clear_error() -> None:
@@ -360,3 +368,29 @@ def test_the_shipped_layout_shows_what_we_publish() -> None:
             seen.add(topic)
     assert {"/lane_pose", "/lane_pose/truth", "/command", "/policy", "/preference",
             "/camera/image", "/track"} <= seen
+
+
+def test_fan_out_forwards_every_record_to_every_sink(tmp_path: Any) -> None:
+    from fepilot.live.config import LiveConfig
+    from fepilot.recording.mcap import McapLog, read_messages
+    from fepilot.recording.sinks import Sinks, fan_out
+
+    assert fan_out(None, None) is None
+    with McapLog(tmp_path / "a.mcap") as a, McapLog(tmp_path / "b.mcap") as b:
+        assert fan_out(None, a) is a
+        both = fan_out(a, None, b)
+        assert isinstance(both, Sinks) and both.sinks == (a, b)
+        both.lane_pose(1.0, 0.01, -0.02)
+        both.lane_pose(1.0, 0.0, 0.0, topic=TRUTH_TOPIC)
+        both.command(1.0, 0.1, 0.2, barrier=True)
+        both.preference(1.0, "L")
+        both.policy(1.0, [[0.0, 0.0], [0.1, 1.0]], [0.25, 0.75], chosen=(0.1, 1.0))
+        both.env_model(1.0, (0.01, 0.0), {"theta_v": 1.0})
+        both.operators(1.0, [{"name": "ann", "weight": 1.0}], ["bob"])
+        both.jpeg(1.0, cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))[1].tobytes())
+        both.log(1.0, "hello", level="warning")
+    files = [[(m.topic, m.data) for m in read_messages(tmp_path / n)] for n in ("a.mcap",
+                                                                              "b.mcap")]
+    assert files[0] == files[1] and len(files[0]) == 10  # with the policy's heat map
+    with pytest.raises(ValueError, match="foxglove_port"):
+        LiveConfig(foxglove_port=70000)

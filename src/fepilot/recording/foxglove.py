@@ -324,7 +324,8 @@ class FoxgloveLive(JsonRecorder):
     def _send(self, ch: foxglove.Channel, data: bytes, t_ns: int) -> None:
         try:
             ch.log(data, log_time=t_ns)  # queued per client; never waits for one
-            self.messages_sent += 1
+            with self._lock:
+                self.messages_sent += 1
         except Exception as exc:  # the stream is a viewer: it must never stop the robot
             if not self._failed:
                 self._failed = True
