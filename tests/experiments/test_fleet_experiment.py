@@ -67,3 +67,17 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "collisions" in capsys.readouterr().out
     with pytest.raises(ValueError, match="1 to 8"):
         FleetSpec(robots=tuple(RobotSpec(f"r{i}") for i in range(9)))
+
+
+def test_robots_in_both_directions_pass_each_other_in_their_lanes() -> None:
+    """One robot each way round the loop: each keeps its own lane (d measured from its own
+    lane's centre) and they meet without touching."""
+    robots = (RobotSpec("ccw", start_s=0.0, schedule="forward"),
+              RobotSpec("cw", start_s=0.0, schedule="forward", direction="cw"))
+    run = simulate(robots, controllers(robots), 3, 40.0)
+    assert run.collisions == []
+    assert np.all(np.abs(run.d_true) < 0.5 * run.lane_width)
+    centre = np.linalg.norm(run.poses[:, 0, :2] - run.poses[:, 1, :2], axis=-1)
+    assert centre.min() < 0.35  # they did meet, in the two lanes of one road
+    with pytest.raises(ValueError, match="direction"):
+        RobotSpec("x", direction="up")

@@ -61,6 +61,10 @@ class RobotSpec:
         RoverParams overrides.
     speed_gain, turn_gain : float
         The robot's own actuation (``VehicleConfig``).
+    direction : {"ccw", "cw"}
+        Which way round the loop it drives: counter-clockwise (the loop's own direction, the
+        outer lane) or clockwise (the other lane, towards the others); ``start_s`` is along its
+        own direction.
     """
 
     name: str
@@ -70,10 +74,13 @@ class RobotSpec:
     overrides: tuple[tuple[str, Any], ...] = ()
     speed_gain: float = 1.0
     turn_gain: float = 1.0
+    direction: str = "ccw"
 
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.direction not in ("ccw", "cw"):
+            raise ValueError(f"direction must be 'ccw' or 'cw', got {self.direction!r}")
 
 
 #: The experiment's fleet: a slower leader, a follower pushing Forward, a conflicting one.
@@ -152,6 +159,11 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
     stopped.
     """
     trk = track or Track.loop()
+    # the robots driving the other way see the road through its other lane (the same world)
+    back = Track.loop(trk.geometry, clockwise=True) if track is None else trk
+    cw = np.array([r.direction == "cw" for r in robots])
+    if track is not None and cw.any():
+        raise ValueError("robots driving clockwise need the loop (track=None)")
     N = len(robots)
     dt = ctrls[0].params.dt
     if any(abs(c.params.dt - dt) > 1e-12 for c in ctrls):
@@ -161,7 +173,8 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
     schedules = [_schedule(r, sched_rng, duration) for r in robots]
     configs = [VehicleConfig(period=dt, wheel_noise_std=wheel_noise, speed_gain=r.speed_gain,
                              turn_gain=r.turn_gain) for r in robots]
-    fleet = Fleet(np.array([trk.pose_at(r.start_s) for r in robots]), configs, wheel_rng)
+    fleet = Fleet(np.array([(back if r.direction == "cw" else trk).pose_at(r.start_s)
+                            for r in robots]), configs, wheel_rng)
     tof = TofSensor()
     groups: dict[int, tuple[Controller, NDArray[np.intp]]] = {}
     for i, c in enumerate(ctrls):  # set-up: robots grouped by their controller
@@ -184,8 +197,14 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
     for k in range(K):  # the control periods; robots are the arrays' second axis
         p = fleet.poses
         lp = trk.lane_pose(p[:, 0], p[:, 1], p[:, 2])
+        if cw.any():  # their own lane, two calls for the two directions
+            lb = back.lane_pose(p[cw, 0], p[cw, 1], p[cw, 2])
+            lp_d, lp_phi = lp.d.copy(), lp.phi.copy()
+            lp_d[cw], lp_phi[cw] = lb.d, lb.phi
+        else:
+            lp_d, lp_phi = lp.d, lp.phi
         noise = sense_rng.standard_normal((N, 2)) * [sensing.d_std, sensing.phi_std]
-        x = np.stack([lp.d + sensing.d_bias, lp.phi + sensing.phi_bias], -1) + noise
+        x = np.stack([lp_d + sensing.d_bias, lp_phi + sensing.phi_bias], -1) + noise
         true_gap = tof.true_ranges(p)
         rng_now = tof.read(true_gap, tof_rng)  # the front sensors' readings
         both = np.isfinite(rng_now) & np.isfinite(last_range)
@@ -200,7 +219,7 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
         u[fleet.stopped] = 0.0
         u = np.where(np.isfinite(u), u, 0.0)  # a command is never NaN
         v_prev = u[:, 0] * np.cos(x[:, 1])
-        d_true[k], gap_true[k] = lp.d, true_gap
+        d_true[k], gap_true[k] = lp_d, true_gap
         cmds[k] = u
         fleet.step(u)
         poses[k + 1] = fleet.poses
