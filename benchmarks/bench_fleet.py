@@ -10,14 +10,13 @@ Prints the real-time factor of each and their ratio (target: ours >= 200x real t
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from fepilot.experiments.fleet import RobotSpec, controllers, simulate
 from fepilot.sim.tof import TofSensor
 from fepilot.sim.track import Track
 from fepilot.sim.vehicle import Vehicle, VehicleConfig
+from timing import timed
 
 N, SECONDS = 8, 60.0
 ROBOTS = tuple(RobotSpec(f"r{i}", "full_lap" if i % 2 else "full_lap_progress", 0.9 * i,
@@ -50,20 +49,14 @@ def main(repeats: int = 3) -> None:
         simulate(ROBOTS, ctrls, 0, SECONDS)
 
     ours()  # warm-up
-    t_ours = min(_timed(ours) for _ in range(repeats))
-    t_base = min(_timed(lambda: baseline(0)) for _ in range(repeats))
+    t_ours = min(timed(ours) for _ in range(repeats))
+    t_base = min(timed(lambda: baseline(0)) for _ in range(repeats))
     print(f"{N} robots, {SECONDS:.0f} s simulated, no cameras")
     print(f"fleet as arrays (ours):  {t_ours * 1e3:7.1f} ms -> {SECONDS / t_ours:5.0f}x real "
           "time (target >= 200x)")
     print(f"robot by robot (baseline): {t_base * 1e3:5.1f} ms -> {SECONDS / t_base:5.0f}x real "
           "time")
     print(f"ratio: ours is {t_base / t_ours:.1f}x the baseline")
-
-
-def _timed(fn: object) -> float:
-    t0 = time.perf_counter()
-    fn()  # type: ignore[operator]
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -8,14 +8,13 @@ speed-up factor over real time.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from fepilot import Controller
 from fepilot.experiments.runner import Testbed, run_experiment
 from fepilot.human.scripted import Schedule
 from fepilot.sim.vehicle import Vehicle
+from timing import timed
 
 
 def main(repeats: int = 5) -> None:
@@ -25,7 +24,7 @@ def main(repeats: int = 5) -> None:
     probe = run_experiment(ctrl, sched, kind="lap", duration=60.0, seed=0, testbed=tb)
     lap_s = float(np.interp(probe.track.length, probe.arrays["s"], probe.arrays["time"]))
     lap_s = round(lap_s / 0.2) * 0.2
-    best = min(_timed(lambda: run_experiment(ctrl, sched, kind="lap", duration=lap_s, seed=1,
+    best = min(timed(lambda: run_experiment(ctrl, sched, kind="lap", duration=lap_s, seed=1,
                                              testbed=tb)) for _ in range(repeats))
     cmds = np.c_[probe.arrays["chosen_v"], probe.arrays["chosen_omega"]][: round(lap_s / 0.2)]
 
@@ -35,18 +34,12 @@ def main(repeats: int = 5) -> None:
             probe.track.lane_pose(*veh.pose)
             veh.step(float(v), float(w))
 
-    sim = min(_timed(sim_only) for _ in range(repeats))
+    sim = min(timed(sim_only) for _ in range(repeats))
     print(f"one lap = {lap_s:.1f} s simulated ({len(cmds)} control steps)")
     print(f"closed loop (controller + simulator): {best * 1e3:.1f} ms -> "
           f"{lap_s / best:.0f}x faster than real time")
     print(f"simulator alone (track + vehicle):    {sim * 1e3:.1f} ms -> "
           f"{lap_s / sim:.0f}x faster than real time")
-
-
-def _timed(fn: object) -> float:
-    t0 = time.perf_counter()
-    fn()  # type: ignore[operator]
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from fepilot import Controller
+from fepilot.cli.foxglove import parse_address
 from fepilot.experiments.runner import run_experiment
 from fepilot.human.scripted import load_scenario
 from fepilot.recording import mcap as mcap_module
@@ -23,7 +24,6 @@ from fepilot.recording.foxglove import (
     LIVE_TOPICS,
     TRUTH_TOPIC,
     FoxgloveLive,
-    parse_address,
 )
 from fepilot.recording.mcap import SCHEMAS, TOPICS
 from fepilot.sim.track import Track

@@ -14,6 +14,15 @@ def add_foxglove_argument(p: argparse.ArgumentParser, what: str) -> None:
                    "is given; open ws://HOST:PORT in Foxglove with docs/foxglove-layout.json")
 
 
+def parse_address(text: str) -> tuple[str, int]:
+    """``"PORT"``, ``"HOST:PORT"``, ``"[v6]:PORT"`` or ``"HOST"`` as (host, port): loopback and
+    Foxglove's usual port by default, port 0 for any free one."""
+    from fepilot.link.client import parse_host_port
+    from fepilot.recording.foxglove import DEFAULT_HOST, DEFAULT_PORT
+
+    return parse_host_port(text, DEFAULT_PORT, default_host=DEFAULT_HOST, any_port=True)
+
+
 def foxglove_address(text: str, command: str) -> tuple[str, int]:
     """The (host, port) of ``--foxglove``; warns on stderr when it is reachable from the
     network, and checks that the foxglove-sdk package is there.
@@ -24,7 +33,7 @@ def foxglove_address(text: str, command: str) -> tuple[str, int]:
         On a malformed address or without the foxglove-sdk package.
     """
     from fepilot.live.config import is_loopback
-    from fepilot.recording.foxglove import SDK_REQUIREMENT, parse_address
+    from fepilot.recording.foxglove import SDK_REQUIREMENT
 
     host, port = parse_address(text)
     try:

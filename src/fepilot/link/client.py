@@ -24,16 +24,23 @@ __all__ = ["LinkClient", "parse_host_port"]
 log = logging.getLogger("fepilot.link.client")
 
 
-def parse_host_port(text: str, default_port: int = 5005) -> tuple[str, int]:
+def parse_host_port(text: str, default_port: int = 5005, *, default_host: str | None = None,
+                    any_port: bool = False) -> tuple[str, int]:
     """Split ``"HOST:PORT"`` (or ``"HOST"``, or ``"[v6]:PORT"``) into (host, port).
+
+    With ``default_host``, a bare ``"PORT"`` is accepted too; with ``any_port``, port 0 (any
+    free port, for a server) is.
 
     Raises
     ------
     ValueError
-        On an empty host or a port outside 1..65535.
+        On an empty host or a port outside 1..65535 (0..65535 with ``any_port``).
     """
     text = text.strip()
-    if text.startswith("["):
+    low = 0 if any_port else 1
+    if default_host is not None and text.isdigit():
+        host, port_s = default_host, text
+    elif text.startswith("["):
         host, _, rest = text[1:].partition("]")
         port_s = rest[1:] if rest.startswith(":") else ""
     elif text.count(":") == 1:
@@ -46,8 +53,8 @@ def parse_host_port(text: str, default_port: int = 5005) -> tuple[str, int]:
         port = int(port_s) if port_s else default_port
     except ValueError:
         raise ValueError(f"bad port in {text!r}; expected HOST:PORT") from None
-    if not 1 <= port <= 65535:
-        raise ValueError(f"port {port} out of range 1..65535")
+    if not low <= port <= 65535:
+        raise ValueError(f"port {port} out of range {low}..65535")
     return host, port
 
 

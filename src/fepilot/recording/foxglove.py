@@ -47,7 +47,6 @@ __all__ = [
     "SDK_REQUIREMENT",
     "TRUTH_TOPIC",
     "FoxgloveLive",
-    "parse_address",
     "scene_update",
     "track_stations",
 ]
@@ -155,38 +154,6 @@ _YELLOW = {"r": 1.0, "g": 0.85, "b": 0.0, "a": 1.0}
 _DUCKIE = {"r": 1.0, "g": 0.75, "b": 0.1, "a": 1.0}
 #: Longest arc between two points of a line strip on a curve, rad.
 _ARC_STEP = math.radians(5.0)
-
-
-def parse_address(text: str, default_host: str = DEFAULT_HOST,
-                  default_port: int = DEFAULT_PORT) -> tuple[str, int]:
-    """``"PORT"``, ``"HOST:PORT"``, ``"[v6]:PORT"`` or ``"HOST"`` as (host, port).
-
-    Port 0 asks for any free port.
-
-    Raises
-    ------
-    ValueError
-        On an empty host or a port outside 0..65535.
-    """
-    text = text.strip()
-    if text.isdigit():
-        host, port_s = default_host, text
-    elif text.startswith("["):
-        host, _, rest = text[1:].partition("]")
-        port_s = rest[1:] if rest.startswith(":") else ""
-    elif text.count(":") == 1:
-        host, port_s = text.split(":")
-    else:
-        host, port_s = text, ""
-    if not host:
-        raise ValueError(f"no host in {text!r}; expected [HOST:]PORT")
-    try:
-        port = int(port_s) if port_s else default_port
-    except ValueError:
-        raise ValueError(f"bad port in {text!r}; expected [HOST:]PORT") from None
-    if not 0 <= port <= 65535:
-        raise ValueError(f"port {port} out of range 0..65535")
-    return host, port
 
 
 def _import_sdk() -> Any:
