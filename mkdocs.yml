@@ -8,8 +8,7 @@ site_description: >-
   rover, a remote operator's gestures and the integrated policy.
 docs_dir: docs
 site_dir: site
-strict: true
-# With --strict every one of these fails the build: a page left out of the nav, a link to a
+# With --strict (./dev docs, tests/docs/test_site.py) every one of these fails the build: a page left out of the nav, a link to a
 # missing page or anchor, a link that leaves docs/.
 validation:
   nav:
