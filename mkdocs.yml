@@ -92,12 +92,14 @@ nav:
       - Trust learned by free energy: trust.md
       - Look-ahead (horizon): horizon.md
       - Hard safety constraints: safety.md
+      - Several robots: fleet.md
       - The simulated testbed: simulator.md
       - Perception: perception.md
       - The operator side: operator.md
       - The live system: live.md
       - The console: console.md
       - The paper's experiments: experiments.md
+      - Parameter studies on Dask: sweep.md
       - Deployment on a Duckiebot: deployment.md
   - API reference:
       - api/index.md
