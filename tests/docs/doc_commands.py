@@ -143,6 +143,7 @@ CAPS: dict[str, tuple[str, ...]] = {
     "policy": (),
     "gesture": (),
     "export": (),
+    "sweep": ("--limit", "2", "--workers", "0", "--quiet"),
 }
 # What the caps must have set in the parsed namespace (so that a cap that stops being
 # honoured, e.g. an option that becomes repeatable, fails instead of running at full size).
@@ -162,6 +163,8 @@ def capped(cmd: Command) -> tuple[str, ...]:
     caps = list(CAPS[cmd.subcommand])
     if cmd.subcommand == "experiment" and _runs(cmd.argv) > 1:
         caps[caps.index("--runs") + 1] = "2"    # keep the several-seeds path, at two seeds
+    if "--foxglove" in cmd.argv:  # the documented port may be taken: any free one, loopback
+        caps += ["--foxglove", "127.0.0.1:0"]
     return (*cmd.argv, *caps)
 
 
@@ -202,6 +205,15 @@ ALLOWED: dict[tuple[str, str], tuple[str, str]] = {
     ("docs/deployment.md", "fepilot export RUN_DIR --ros2bag run_ros2 [--storage sqlite3|mcap] "
                            "[--robot NAME]"):
         ("synopsis", "RUN_DIR stands for any run folder"),
+    ("docs/sweep.md", "fepilot sweep SPEC.toml --dry-run"):
+        ("parse", "SPEC.toml stands for the reader's own study (the shipped one runs above)"),
+    ("docs/sweep.md", "fepilot sweep SPEC.toml --limit 4"):
+        ("parse", "SPEC.toml stands for the reader's own study (the shipped one runs above)"),
+    ("docs/sweep.md", "fepilot sweep SPEC.toml --scheduler tcp://HOST:8786 --out runs/sweep/mine"):
+        ("parse", "needs a Dask cluster at HOST (a placeholder)"),
+    ("README.md", ".venv/bin/fepilot sweep SPEC.toml --scheduler tcp://HOST:8786 --resume"):
+        ("parse", "needs a Dask cluster at HOST (a placeholder)"),
+    ("docs/live.md", "fepilot ros --robot duckiebot01 --foxglove 8765"): ("parse", ROS),
     ("docs/learning.md", "fepilot ros --robot duckiebot01 --learn online --out runs/robot1"):
         ("parse", ROS),
     ("docs/learning.md", "fepilot train-model --from runs/robot1/log.csv run2.mcap "

@@ -101,6 +101,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
         shutil.copy(hands / "hagrid_fist.jpg", folder / name)
     shutil.copy(hands / "rpscv_rock.png", folder / "b.png")
     shutil.copytree(REPO / "tests" / "data" / "calibrations", folder / "calibrations")
+    shutil.copytree(REPO / "sweeps", folder / "sweeps")  # the shipped studies, as in a clone
     track, camera, rng = Track.loop(), Camera(), np.random.default_rng(0)
     video = cv2.VideoWriter(str(folder / "drive.mp4"), cv2.VideoWriter.fourcc(*"mp4v"), 20.0,
                             (640, 480))

@@ -264,6 +264,17 @@ def test_resume_skips_finished_cells(tmp_path: Path, serial: Any) -> None:
     assert len(pq.read_table(out / "results.parquet")) == 12
 
 
+def test_limit_runs_a_trial_that_resume_finishes(tmp_path: Path, serial: Any) -> None:
+    spec = spec_of(TINY)
+    trial = run_study(spec, tmp_path, workers=0, progress=False, limit=3)
+    assert trial.ran == 3 and len(trial.rows) == 3
+    rest = run_study(spec, tmp_path, workers=0, resume=True, progress=False)
+    assert rest.ran == 5 and rest.skipped == 3
+    assert stable(rest.rows) == stable(serial.rows)
+    with pytest.raises(ValueError, match="limit"):
+        run_study(spec, tmp_path / "x", workers=0, progress=False, limit=0)
+
+
 def test_a_failing_cell_is_recorded_and_the_study_goes_on(tmp_path: Path) -> None:
     spec = spec_of(TINY.replace("[0.1, 0.2]", "[-1.0, 0.2]"))
     report = run_study(spec, tmp_path, workers=0, progress=False)

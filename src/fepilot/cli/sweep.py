@@ -33,6 +33,9 @@ def register(subparsers: Any) -> None:
                    help="continue the study in --out: keep its rows, run only the cells without a "
                    "finished row (failed cells run again)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="run at most N of the cells still to do (try a study; --resume "
+                   "finishes it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -58,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
                          f"installed: pip install 'fepilot[sweep]'")
     try:
         report = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-                           resume=args.resume, progress=not args.quiet)
+                           resume=args.resume, progress=not args.quiet, limit=args.limit)
     except KeyboardInterrupt:
         print(f"\nfepilot sweep: interrupted; the rows so far are in {out}/results.csv "
               f"(continue with --resume)", file=sys.stderr)

@@ -270,7 +270,7 @@ class StudyReport:
 
 def run_study(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, progress: bool = True,
-              checkpoint: int = 10) -> StudyReport:
+              checkpoint: int = 10, limit: int | None = None) -> StudyReport:
     """Run every cell of ``spec`` not finished yet and write the table and the figures.
 
     Parameters
@@ -290,6 +290,9 @@ def run_study(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
         A progress bar (tqdm).
     checkpoint : int
         Rewrite results.parquet every this many cells.
+    limit : int, optional
+        Run at most this many of the cells still to do (a trial of the study; ``--resume``
+        finishes it later).
     """
     from tqdm import tqdm
 
@@ -314,12 +317,17 @@ def run_study(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     done = {str(r["cell_id"]) for r in previous if not r.get("error")}
     cells = spec.cells(out)
     todo = [c for c in cells if c.cell_id not in done]
+    finished = len(cells) - len(todo)
+    if limit is not None:
+        if limit < 1:
+            raise ValueError(f"limit must be >= 1, got {limit}")
+        todo = todo[:limit]
     table.start()
     if spec.text:
         (out / "spec.toml").write_text(spec.text, encoding="utf-8")
     t0 = time.perf_counter()
     ran = 0
-    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=spec.name, unit="run",
+    bar = tqdm(total=finished + len(todo), initial=finished, desc=spec.name, unit="run",
                disable=not progress)
     try:
         for row in _rows(todo, workers, scheduler):
