@@ -53,6 +53,7 @@ function drawGrid(canvasId, values, maxId, symbol) {
   const vs = config.v_values, ws = config.omega_values;
   const m = { l: 58, r: 10, t: 10, b: 34 };
   const pw = w - m.l - m.r, ph = h - m.t - m.b;
+  if (pw <= 0 || ph <= 0) return; // not laid out yet (or too small to draw)
   const cw = pw / ws.length, ch = ph / vs.length;
   const col = (om) => ws.findIndex((x) => Math.abs(x - om) < 1e-6);
   const row = (v) => vs.findIndex((x) => Math.abs(x - v) < 1e-6);
