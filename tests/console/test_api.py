@@ -198,3 +198,22 @@ def test_websocket_needs_the_token_to_drive(serve):
             assert (await ws_messages(ws, "ack"))[0]["ok"]
 
     asyncio.run(go())
+
+
+def test_the_console_selects_the_robot_it_watches_and_drives(serve):
+    s = serve(control=False, robots=3)
+
+    async def go() -> None:
+        async with websockets.connect(s.ws_url) as ws:
+            await ws.send(json.dumps({"type": "select", "robot": 2}))
+            assert (await ws_messages(ws, "ack"))[0] == {"type": "ack", "ok": True, "robot": 2}
+            await ws.send(json.dumps({"type": "preference", "preference": "L"}))
+            assert (await ws_messages(ws, "ack"))[0]["ok"]
+            await ws.send(json.dumps({"type": "select", "robot": 7}))
+            bad = (await ws_messages(ws, "ack"))[0]
+            assert not bad["ok"] and bad["status"] == 400
+        assert s.system.robots[2].inbox.current().value in ("L", "S")  # L, or S once released
+        snap = s.system.step_once()
+        assert snap["selected"] == 2 and len(snap["robots"]) == 3
+
+    asyncio.run(go())

@@ -151,3 +151,21 @@ def test_console_lists_pooled_operators_and_the_veto(serve, browser):
         b.close()
     assert errors == []
     page.close()
+
+
+def test_console_shows_every_robot_and_switches_the_selection(serve, browser):
+    s = serve(robots=3)
+    page, errors = open_page(browser, s.url, 1440, 1000)
+    page.wait_for_function("document.querySelectorAll('#robot-select button').length === 3")
+    page.click("#robot-select button[data-robot='1']")
+    assert wait_until(lambda: api_state(s)["selected"] == 1)
+    page.wait_for_function(
+        "document.querySelector('#robot-select button.active').dataset.robot === '1'")
+    page.keyboard.press("KeyW")  # drives robot 1 now
+    assert wait_until(lambda: s.system.robots[1].inbox.current().value == "F")
+    assert s.system.robots[0].inbox.current().value == "S"
+    page.wait_for_timeout(1500)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console-robots.png"), full_page=True)
+    assert errors == []
+    page.close()

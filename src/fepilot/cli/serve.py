@@ -62,6 +62,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--safe-mode", choices=("stop", "agent"), default="stop",
                    help="without a driver: stop (default) or let the agent follow the lane")
     add_operator_arguments(p)
+    p.add_argument("--robots", type=int, default=1, metavar="N",
+                   help="robots on the road, 1-8 (default 1): the console picks which one to "
+                   "watch and drive; a JSON link message's 'robot' field names the robot it "
+                   "drives (docs/fleet.md)")
     p.add_argument("--fps", type=float, default=20.0, help="camera stream rate (default 20)")
     p.add_argument("--no-console", action="store_true", help="run without the web console")
     p.add_argument("--perception", choices=("truth", "vision"), default="truth",
@@ -115,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         ideal=args.ideal, mcap=args.mcap, perception=args.perception,
         on_unknown=args.on_unknown, learn=args.learn, env_model=args.env_model,
         operators=args.operators, foxglove_host=fox_host, foxglove_port=fox_port,
+        robots=args.robots,
     )
     token = args.token
     if not args.no_console and token is None and not is_loopback(args.http_host):

@@ -104,7 +104,8 @@ class Console:
             reply: dict[str, Any] = {"type": "ack", "ok": accepted, "preference": pref.value,
                                      "status": 200 if accepted else 409}
             if not accepted:
-                reply["error"] = f"another operator is driving ({self.system.inbox.driver})"
+                reply["error"] = ("another operator is driving "
+                                  f"({self.system.selected_inbox.driver})")
             return reply
         if kind == "release":
             self.system.release(source)
@@ -116,6 +117,13 @@ class Console:
                         "error": "'paused' must be true or false"}
             self.system.set_paused(paused)
             return {"type": "ack", "ok": True, "paused": paused}
+        if kind == "select":
+            robot = message.get("robot")
+            try:
+                self.system.select(robot)  # type: ignore[arg-type]
+            except ValueError as exc:
+                return {"type": "ack", "ok": False, "status": 400, "error": str(exc)}
+            return {"type": "ack", "ok": True, "robot": robot}
         if kind == "reset":
             self.system.request_reset()
             return {"type": "ack", "ok": True}

@@ -12,6 +12,8 @@ Two protocols share the robot's port; the first significant byte of a connection
   ``preference`` is required (``F``, ``L``, ``R``, ``S``, ``none`` or a long name);
   ``operator`` (optional, 1–64 printable characters) names who sends it, so that several
   people can drive together (``--operators shared``) and each keeps their own trust;
+  ``robot`` (optional, an integer >= 0; default 0) names the robot it drives
+  (``fepilot serve --robots N``);
   ``seq`` (int >= 0) and ``t`` (sender's clock, seconds) are optional; a message whose ``seq``
   is not larger than the last one accepted on the connection is *stale* and dropped;
   ``token`` is checked when the server has one. ``{"type": "ping"}`` is a keep-alive that
@@ -73,6 +75,8 @@ class Event:
         The sender's timestamp, if any.
     operator : str or None
         The JSON ``operator`` name, if any.
+    robot : int or None
+        The JSON ``robot`` index, if any.
     """
 
     kind: EventKind
@@ -81,6 +85,7 @@ class Event:
     seq: int | None = None
     t: float | None = None
     operator: str | None = None
+    robot: int | None = None
 
 
 @dataclass(frozen=True)
@@ -112,7 +117,7 @@ class ParserConfig:
             raise ValueError("token must be a non-empty string or None")
 
 
-_KNOWN_KEYS = frozenset({"preference", "seq", "t", "token", "type", "operator"})
+_KNOWN_KEYS = frozenset({"preference", "seq", "t", "token", "type", "operator", "robot"})
 _MAX_OPERATOR = 64
 
 
@@ -243,6 +248,10 @@ class LinkParser:
         ):
             return self._invalid(f"operator must be 1-{_MAX_OPERATOR} printable characters "
                                  "without surrounding spaces")
+        robot = obj.get("robot")
+        if robot is not None and (isinstance(robot, bool) or not isinstance(robot, int)
+                                  or not 0 <= robot < 64):
+            return self._invalid("robot must be an integer in 0..63")
         if "preference" not in obj:
             return self._invalid("missing key 'preference'")
         try:
@@ -254,4 +263,4 @@ class LinkParser:
                 return Event(EventKind.STALE, None, f"seq {seq} <= {self._last_seq}", seq)
             self._last_seq = seq
         return Event(EventKind.PREFERENCE, pref, "", seq, None if t is None else float(t),
-                     operator)
+                     operator, robot)

@@ -48,6 +48,7 @@ class _Conn:
     n_invalid: int = 0
     closing: bool = False
     operator: str | None = None  # the JSON ``operator`` name, once sent
+    robot: int = 0  # the robot it drives (the JSON ``robot`` field, once sent)
 
     @property
     def name(self) -> str:
@@ -78,6 +79,9 @@ class LinkServer:
         Longest JSON line in bytes.
     max_connections : int
         Connections held at once (driver and watchers); more are refused.
+    inboxes : sequence of PreferenceInbox, optional
+        One inbox per robot (``fepilot serve --robots N``): a connection drives the robot its
+        first JSON ``robot`` field names (default 0, and always 0 for the byte protocol).
     """
 
     def __init__(
@@ -92,6 +96,7 @@ class LinkServer:
         takeover_after_s: float = 5.0,
         max_line: int = 4096,
         max_connections: int = 16,
+        inboxes: list[PreferenceInbox] | None = None,
     ) -> None:
         if extra_clients not in ("refuse", "watch"):
             raise ValueError(f"extra_clients must be 'refuse' or 'watch', got {extra_clients!r}")
@@ -100,6 +105,9 @@ class LinkServer:
         if takeover_after_s <= 0 or max_connections < 1:
             raise ValueError("takeover_after_s must be > 0 and max_connections >= 1")
         self.inbox = inbox
+        self.inboxes = list(inboxes) if inboxes else [inbox]
+        if self.inboxes[0] is not inbox:
+            raise ValueError("inboxes[0] must be the server's inbox (robot 0)")
         self.host = host
         self._port_req = int(port)
         self.extra_clients = extra_clients
@@ -236,15 +244,15 @@ class LinkServer:
             source = f"tcp#{next(self._ids)}:{addr[0]}:{addr[1]}"
             now = time.monotonic()
             driver = self._driver()
-            if (not self.inbox.shared and driver is not None
+            each = self.inbox.shared or len(self.inboxes) > 1  # arbitration in the inboxes
+            if (not each and driver is not None
                     and now - driver.t_rx > self.takeover_after_s):
                 self._send_line(driver, {"type": "closed", "reason": "replaced after "
                                          f"{now - driver.t_rx:.1f} s of silence"})
                 self._flush(driver)
                 self._close(driver, "silent driver replaced")
                 driver = None
-            if driver is None or (self.inbox.shared
-                                  and len(self._conns) < self.max_connections):
+            if driver is None or (each and len(self._conns) < self.max_connections):
                 role = "driver"
             elif self.extra_clients == "watch" and len(self._conns) < self.max_connections:
                 role = "watch"
@@ -292,6 +300,13 @@ class LinkServer:
             elif ev.operator is not None and ev.operator != conn.operator:
                 log.warning("link: %s sent operator %r after %r; a connection keeps its first "
                             "name", conn.source, ev.operator, conn.operator)
+            if ev.robot is not None and ev.robot != conn.robot:
+                if ev.robot >= len(self.inboxes):
+                    self._send_line(conn, {"type": "error", "error": f"no robot {ev.robot}: "
+                                           f"robots 0..{len(self.inboxes) - 1}"})
+                    continue
+                self.inboxes[conn.robot].disconnect(conn.name)  # it now drives another robot
+                conn.robot = ev.robot
             if ev.kind is EventKind.PREFERENCE:
                 submit = ev.preference
                 greet = True
@@ -321,8 +336,9 @@ class LinkServer:
                 return
         if submit is not None:
             conn.last_pref = submit
-            changed = self.inbox.current() != submit
-            self.inbox.submit(submit, conn.name)
+            inbox = self.inboxes[conn.robot]
+            changed = inbox.current() != submit
+            inbox.submit(submit, conn.name)
             if changed:
                 self._broadcast({"type": "state", "preference": submit.value})
         if greet and conn.parser.mode == "json" and not conn.welcomed:
@@ -375,6 +391,6 @@ class LinkServer:
                 pass
         conn.sock.close()
         if conn.role == "driver":
-            self.inbox.disconnect(conn.name)
+            self.inboxes[conn.robot].disconnect(conn.name)
             self._broadcast({"type": "state", "preference": self.inbox.current().value})
         log.info("link: %s closed (%s)", conn.source, reason)

@@ -76,6 +76,10 @@ class LiveConfig:
     env_model : Path or None
         Start from this saved environment-model posterior (``env_model.npz``); with ``learn``
         off it is used as it is.
+    robots : int
+        Robots on the road (1-8): robot 0 as always, the others spread along the loop, each
+        with its own drive loop, inbox and time-of-flight gap (docs/fleet.md); the console picks
+        which one to watch and drive, a JSON link message's ``robot`` which one it drives.
     operators : {"single", "shared"}
         One driver at a time (the first to send; default), or every operator (link
         connections, console sessions) pooled in the generative model with their trust
@@ -106,6 +110,7 @@ class LiveConfig:
     learn: str = "off"
     env_model: Path | None = None
     operators: str = "single"
+    robots: int = 1
 
     def __post_init__(self) -> None:
         for name in ("out", "mcap", "env_model"):
@@ -131,6 +136,9 @@ class LiveConfig:
                              f"{self.on_unknown!r}")
         if self.learn not in ("off", "online"):
             raise ValueError(f"LiveConfig.learn must be 'off' or 'online', got {self.learn!r}")
+        if isinstance(self.robots, bool) or not isinstance(self.robots, int) or not (
+                1 <= self.robots <= 8):
+            raise ValueError(f"LiveConfig.robots must be an integer in 1..8, got {self.robots!r}")
         if self.operators not in ("single", "shared"):
             raise ValueError(f"LiveConfig.operators must be 'single' or 'shared', got "
                              f"{self.operators!r}")

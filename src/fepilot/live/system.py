@@ -15,6 +15,13 @@ Threads
   (:class:`~fepilot.recording.foxglove.FoxgloveLive`); the control thread only queues the
   step's messages for it, and only for channels a viewer subscribed to.
 
+Several robots (``robots`` > 1, docs/fleet.md): robot 0 as above, the others spread along the
+road, each with its own vehicle, inbox and drive loop (the gap of its front time-of-flight
+sensor in its policy); their footprints are checked for collisions every step (the robots that
+touch stop). The console selects which robot it watches and drives (the camera, the policy, the
+plots and the headset follow); a JSON link message's ``robot`` names the robot it drives (the
+byte protocol drives robot 0); ``log.csv`` is robot 0's.
+
 Safety: a stop request (SIGINT/SIGTERM in ``fepilot serve``), the end of ``duration`` or a fault
 in the loop ends the run with a final logged command (0, 0) (``halt = 1``); the log is flushed
 after every row, so a killed process loses nothing already written.
@@ -63,10 +70,25 @@ from fepilot.rover.controller import Controller
 from fepilot.rover.env_model import LearnedLaneModel
 from fepilot.rover.params import load_preset
 from fepilot.rover.preferences import Preference
+from fepilot.sim.fleet import overlapping
+from fepilot.sim.tof import TofSensor
 from fepilot.sim.track import Track
 from fepilot.sim.vehicle import Vehicle
 
 log = logging.getLogger("fepilot.live")
+
+
+@dataclasses.dataclass
+class LiveRobot:
+    """One robot of the live system: its vehicle, sensor, inbox and drive loop."""
+
+    vehicle: Vehicle
+    sim: SimulatedRobot
+    inbox: PreferenceInbox
+    loop: DriveLoop
+    start: Pose
+    motion: tuple[float, NDArray[np.float64]]
+    collided: bool = False
 
 #: Columns of log.csv beyond the experiments' (RunLog.COLUMNS).
 LIVE_COLUMNS: tuple[str, ...] = ("wall_time", "episode", "safe", "halt", "compute_ms", "known")
@@ -122,12 +144,36 @@ class LiveSystem:
         self.robot = SimulatedRobot(self.track, self.vehicle, sensor, self._sense_rng)
         self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode,
                                      operators=config.operators)
+        many = config.robots > 1
+        if many and (config.perception != "truth" or config.learn != "off"):
+            raise ValueError("several robots need --perception truth (the camera draws no other "
+                             "robots yet) and --learn off (one model per robot is not there yet)")
+        drive = DriveConfig(on_unknown=SafeReaction(config.on_unknown), learn=config.learn,
+                            tof=many)
         # the one drive loop, on the monotonic clock of the inbox (its timeouts are real time)
-        self.loop = DriveLoop(
-            self.controller,
-            DriveConfig(on_unknown=SafeReaction(config.on_unknown), learn=config.learn),
-            self.inbox, self._policy_rng)
-        self.link = LinkServer(self.inbox, config.link_host, config.link_port, config.link_token)
+        self.loop = DriveLoop(self.controller, drive, self.inbox, self._policy_rng)
+        now0 = time.perf_counter()
+        self.robots: list[LiveRobot] = [LiveRobot(
+            self.vehicle, self.robot, self.inbox, self.loop, self.start_pose,
+            (now0, np.array([self.start_pose])))]
+        spacing = (self.track.length if self.track.closed else 0.6 * config.robots) / max(
+            config.robots, 1)
+        for i, gen in enumerate(rng.spawn(config.robots - 1), start=1):  # set-up only
+            s_rng, a_rng, p_rng = gen.spawn(3)
+            start = self.track.pose_at(i * spacing, tb.start_d, tb.start_phi)
+            car = Vehicle(self.testbed.vehicle, start, a_rng)
+            inbox = PreferenceInbox(config.timeout_s, config.safe_mode,
+                                    operators=config.operators)
+            self.robots.append(LiveRobot(
+                car, SimulatedRobot(self.track, car, make_sensor("truth", noise=self.testbed
+                                                                 .sensing, params=p), s_rng),
+                inbox, DriveLoop(self.controller, drive, inbox, p_rng), start,
+                (now0, np.array([start]))))
+        self._tof_rng = rng.spawn(1)[0]
+        self.tof = TofSensor() if many else None
+        self.selected = 0
+        self.link = LinkServer(self.inbox, config.link_host, config.link_port, config.link_token,
+                               inboxes=[r.inbox for r in self.robots] if many else None)
         self.frames = FrameStream(render or _camera_renderer(self.track), self.pose_now,
                                   config.camera_fps, config.jpeg_quality)
         self.state: Board[dict[str, Any]] = Board(
@@ -249,12 +295,34 @@ class LiveSystem:
 
     # --- operator actions (any thread) ------------------------------------------------------
     def submit(self, preference: Preference | str, source: str) -> bool:
-        """Offer a preference (console, API); False while another source drives."""
-        return self.inbox.submit(Preference.parse(preference), source)
+        """Offer a preference (console, API) to the selected robot; False while another source
+        drives it."""
+        return self.robots[self.selected].inbox.submit(Preference.parse(preference), source)
 
     def release(self, source: str) -> None:
-        """``source`` is gone (its safe mode applies if it was driving)."""
-        self.inbox.disconnect(source)
+        """``source`` is gone (its safe mode applies wherever it was driving)."""
+        for r in self.robots:  # a handful of robots
+            r.inbox.disconnect(source)
+
+    def select(self, robot: int) -> None:
+        """Watch and drive robot ``robot`` (the camera, the state, console preferences).
+
+        Raises
+        ------
+        ValueError
+            For a robot that does not exist.
+        """
+        if isinstance(robot, bool) or not isinstance(robot, int) or not (
+                0 <= robot < len(self.robots)):
+            raise ValueError(f"robot must be 0..{len(self.robots) - 1}, got {robot!r}")
+        with self._lock:
+            self.selected = robot
+        self._publish_idle()
+
+    @property
+    def selected_inbox(self) -> PreferenceInbox:
+        """The inbox of the robot the console drives."""
+        return self.robots[self.selected].inbox
 
     @property
     def paused(self) -> bool:
@@ -276,8 +344,9 @@ class LiveSystem:
 
     # --- the loop ---------------------------------------------------------------------------
     def pose_now(self) -> Pose:
-        """The pose along the current period's sub-step path at this instant (for the camera)."""
-        t0, path = self._motion
+        """The selected robot's pose along the current period's sub-step path at this instant
+        (for the camera)."""
+        t0, path = self.robots[self.selected].motion
         k = int((time.perf_counter() - t0) / self.testbed.vehicle.substep)
         row = path[min(max(k, 0), len(path) - 1)]
         return float(row[0]), float(row[1]), float(row[2])
@@ -314,36 +383,79 @@ class LiveSystem:
         with self._lock:
             if self._reset_requested:
                 self._reset_requested = False
-                self.robot.reset(self.start_pose)
+                for r in self.robots:  # a handful of robots
+                    r.sim.reset(r.start)
+                    r.collided = False
                 self.episode += 1
+            selected = self.selected
         t_in = time.perf_counter()
-        pose = self.vehicle.pose
         t = self.step_index * self.params.dt
-        status = self.inbox.status()
-        truth = self.track.lane_pose(*pose)
-        self.robot.sense(self.loop, t, real_time=True)
-        frame = self.frames.latest() if self._wants_frames() else None
-        s = self.loop.step(truth=(truth.d, truth.phi),
-                           jpeg=None if frame is None else frame.jpeg)
+        if self.tof is not None:  # every robot's front range at once
+            ranges = self.tof.measure(np.array([r.vehicle.pose for r in self.robots]),
+                                      self._tof_rng)
+            for r, g in zip(self.robots, ranges, strict=True):
+                r.loop.on_range(float(g))
+        steps = []
+        for i, r in enumerate(self.robots):  # each robot's own drive loop (1-8, at 5 Hz)
+            pose = r.vehicle.pose
+            status = r.inbox.status()
+            truth = self.track.lane_pose(*pose)
+            r.sim.sense(r.loop, t, real_time=True)
+            frame = self.frames.latest() if i == 0 and self._wants_frames() else None
+            s = r.loop.step(truth=(truth.d, truth.phi),
+                            jpeg=None if frame is None else frame.jpeg)
+            row = {
+                **r.loop.row(s), "time": round(t, 9), "step": self.step_index,
+                "segment": truth.segment, "curvature": truth.curvature,
+                "x": pose[0], "y": pose[1], "theta": pose[2], "d_true": truth.d,
+                "phi_true": truth.phi, "wall_time": now - self._t_start, "episode": self.episode,
+                "safe": int(status.safe), "halt": 0, "compute_ms": 0.0,
+            }
+            steps.append((status, truth, s, row))
         if self.foxglove is not None:
-            self.foxglove.world_pose(self.loop.log_time(), *pose)
+            self.foxglove.world_pose(self.loop.log_time(), *self.vehicle.pose)
         compute_ms = 1e3 * (time.perf_counter() - t_in)
-        row = {
-            **self.loop.row(s), "time": round(t, 9), "step": self.step_index,
-            "segment": truth.segment, "curvature": truth.curvature,
-            "x": pose[0], "y": pose[1], "theta": pose[2], "d_true": truth.d,
-            "phi_true": truth.phi, "wall_time": now - self._t_start, "episode": self.episode,
-            "safe": int(status.safe), "halt": 0, "compute_ms": compute_ms,
-        }
-        self._log_row(row, truth.s)
-        self.command = (s.v, s.omega)
-        self.robot.actuate(s)  # held for dt, integrated at the vehicle's sub-step
-        self._motion = (now, self.vehicle.path.copy())
+        for _, _, _, row in steps:
+            row["compute_ms"] = compute_ms
+        self._log_row(steps[0][3], steps[0][1].s)
+        for r, (_, _, s, _) in zip(self.robots, steps, strict=True):
+            held = s if not r.collided else dataclasses.replace(s, v=0.0, omega=0.0)
+            r.sim.actuate(held)  # held for dt, integrated at the vehicle's sub-step
+            r.motion = (now, r.vehicle.path.copy())
+        self.command = (steps[0][2].v, steps[0][2].omega)
+        self._motion = self.robots[0].motion
         self._path.append(self.vehicle.path[1:].copy())
+        if len(self.robots) > 1:
+            self._collisions()
         self.step_index += 1
-        snap = self._snapshot(row, status, s, now)
+        status, _, s, row = steps[selected]
+        snap = self._snapshot(row, status, s, now, self.robots[selected].vehicle)
         self.state.publish(snap)
         return snap
+
+    def _collisions(self) -> None:
+        """Stop the robots whose footprints touch (and say so, once)."""
+        hit = overlapping(np.array([r.vehicle.pose for r in self.robots]))
+        for i, j in zip(*np.nonzero(np.triu(hit)), strict=True):  # the pairs that touch
+            for k in (int(i), int(j)):
+                if not self.robots[k].collided:
+                    self.robots[k].collided = True
+                    log.warning("robot %d collided with robot %d: it is stopped", k,
+                                int(j) if k == i else int(i))
+                    if self.loop.mcap is not None:
+                        self.loop.mcap.log(self.loop.log_time(), f"robot {k} collided: stopped",
+                                           level="warning")
+
+    def _robots_state(self) -> dict[str, Any]:
+        """Every robot for the map: pose, preference in force, command, collided."""
+        out = []
+        for i, r in enumerate(self.robots):  # a handful of robots
+            x, y, th = r.vehicle.pose
+            st = r.inbox.status()
+            out.append({"index": i, "pose": {"x": x, "y": y, "theta": th},
+                        "preference": st.preference.value, "driver": st.driver,
+                        "collided": r.collided})
+        return {"robots": out, "selected": self.selected, "n_robots": len(self.robots)}
 
     def _wants_frames(self) -> bool:
         """Whether this step's camera frame goes anywhere (the MCAP file, a Foxglove viewer)."""
@@ -359,7 +471,7 @@ class LiveSystem:
             self.write_metrics()
 
     def _snapshot(self, row: dict[str, Any], status: Any, s: Step,
-                  now: float) -> dict[str, Any]:
+                  now: float, vehicle: Vehicle | None = None) -> dict[str, Any]:
         pol = s.policy
         probs: NDArray[np.float64] = np.zeros(0) if pol is None else pol.probs
         index = -1
@@ -373,8 +485,8 @@ class LiveSystem:
             "d": row["d"], "phi": row["phi"], "d_true": row["d_true"],
             "phi_true": row["phi_true"], "segment": row["segment"],
             "pose": {"x": row["x"], "y": row["y"], "theta": row["theta"]},
-            "next_pose": dict(zip(("x", "y", "theta"), map(float, self.vehicle.pose),
-                                  strict=True)),
+            "next_pose": dict(zip(("x", "y", "theta"),
+                                  map(float, (vehicle or self.vehicle).pose), strict=True)),
             "preference": row["preference"], "driver": status.driver, "safe": status.safe,
             "reason": status.reason,
             "u_ref": {"v": row["gesture_v"], "omega": row["gesture_omega"]},
@@ -386,6 +498,7 @@ class LiveSystem:
             "camera_fps": round(self.frames.fps, 2),
             "q": [] if pol is None else [round(float(q), 5) for q in np.exp(pol.log_q_u)],
             **self._operators(status, s),
+            **self._robots_state(),
         })
 
     def _operators(self, status: Any, s: Step) -> dict[str, Any]:
@@ -406,8 +519,9 @@ class LiveSystem:
     def _publish_idle(self) -> None:
         """Publish the current state without stepping (start, pause, end)."""
         last, _ = self.state.latest()
-        status = self.inbox.status()
-        x, y, th = self.vehicle.pose
+        robot = self.robots[self.selected]
+        status = robot.inbox.status()
+        x, y, th = robot.vehicle.pose
         base: dict[str, Any] = dict(last) if last else {
             "type": "state", "step": self.step_index, "time": 0.0, "wall_time": 0.0,
             "d": None, "phi": None, "d_true": None, "phi_true": None, "segment": None,
@@ -422,6 +536,7 @@ class LiveSystem:
             "episode": self.episode, "running": self._started and not self._stop.is_set(),
             "fault": self.fault, "camera_fps": round(self.frames.fps, 2),
             "operator_mode": self.inbox.mode,
+            **self._robots_state(),
         })
         if self._stop.is_set():
             base["chosen"] = {"v": 0.0, "omega": 0.0}

@@ -10,6 +10,7 @@ let stateAt = 0; // performance.now() when `state` arrived
 let history = []; // {time, d, phi, preference, barrier, episode}
 let trail = []; // recent poses for the mini-map
 let mapLayer = null; // pre-rendered track
+let robotLink = null; // the RobotLink, for the robot selector
 
 // ---------------------------------------------------------------------- canvas helpers
 function fit(canvas) {
@@ -174,9 +175,24 @@ function drawMap() {
     trail.forEach((p, i) => (i ? ctx.lineTo(T.X(p.x), T.Y(p.y)) : ctx.moveTo(T.X(p.x), T.Y(p.y))));
     ctx.stroke();
   }
+  const r = Math.max(7, 0.09 * T.s);
+  // the other robots (several on the road): their pose at the last step, selected one below
+  for (const o of (state && state.robots) || []) {
+    if (o.index === state.selected) continue;
+    ctx.save();
+    ctx.translate(T.X(o.pose.x), T.Y(o.pose.y));
+    ctx.rotate(-o.pose.theta);
+    ctx.fillStyle = o.collided ? "#d63031" : "#8b949e";
+    ctx.strokeStyle = "#0d1117"; ctx.lineWidth = 1.5;
+    ctx.beginPath();
+    ctx.moveTo(r, 0); ctx.lineTo(-0.7 * r, 0.6 * r); ctx.lineTo(-0.4 * r, 0); ctx.lineTo(-0.7 * r, -0.6 * r);
+    ctx.closePath(); ctx.fill(); ctx.stroke();
+    ctx.fillStyle = "#e6edf3"; ctx.font = "10px ui-monospace, monospace"; ctx.rotate(o.pose.theta);
+    ctx.fillText(String(o.index), -3, -r - 2);
+    ctx.restore();
+  }
   const p = interpolatedPose();
   if (!p) return;
-  const r = Math.max(7, 0.09 * T.s);
   ctx.save();
   ctx.translate(T.X(p.x), T.Y(p.y));
   ctx.rotate(-p.theta);
@@ -290,10 +306,29 @@ function renderText() {
   else if (state.operator_mode === "shared") setChip("chip-driver", `${nops} operator${nops === 1 ? "" : "s"} pooled`, "ok");
   else setChip("chip-driver", `driver ${state.driver}`, "ok");
   renderOperators();
+  renderRobots();
   const pause = $("btn-pause");
   pause.firstChild.textContent = state.paused ? "Resume" : "Pause";
   pause.classList.toggle("active", !!state.paused);
   document.querySelectorAll(".pref-btn").forEach((b) => b.classList.toggle("active", b.dataset.pref === state.preference));
+}
+
+function renderRobots() {
+  const box = $("robot-select");
+  const n = state.n_robots || 1;
+  box.hidden = n < 2;
+  if (n < 2) return;
+  if (box.children.length !== n) {
+    box.replaceChildren();
+    for (let i = 0; i < n; i++) {
+      const b = document.createElement("button");
+      b.textContent = `robot ${i}`;
+      b.dataset.robot = String(i);
+      b.addEventListener("click", () => { trail = []; history = []; robotLink && robotLink.send({ type: "select", robot: i }); });
+      box.appendChild(b);
+    }
+  }
+  [...box.children].forEach((b, i) => b.classList.toggle("active", i === state.selected));
 }
 
 function renderOperators() {
@@ -377,7 +412,7 @@ async function main() {
     s.innerHTML = `<i class="sw" style="background:${v.color}"></i>${v.label}`;
     legend.appendChild(s);
   }
-  const link = new RobotLink({
+  const link = robotLink = new RobotLink({
     onState, onHistory,
     onStatus: (text, ok) => setChip("chip-link", text, ok ? "ok" : "bad"),
     onAck: (msg) => { if (!msg.ok && msg.error) toast(msg.error); },
