@@ -81,3 +81,14 @@ def test_robots_in_both_directions_pass_each_other_in_their_lanes() -> None:
     assert centre.min() < 0.35  # they did meet, in the two lanes of one road
     with pytest.raises(ValueError, match="direction"):
         RobotSpec("x", direction="up")
+
+
+def test_vision_robots_see_each_other_and_keep_their_lanes() -> None:
+    """With cameras (which draw the other robots) and the lane-pose estimator in the loop, a
+    follower behind a slower leader keeps its lane and does not run into it."""
+    robots = (RobotSpec("lead", start_s=0.7, schedule="none", overrides=(("v_ref", 0.1),)),
+              RobotSpec("follow", start_s=0.0, schedule="forward"))
+    run = simulate(robots, controllers(robots), 1, 12.0, perception="vision")
+    assert run.collisions == []
+    assert np.all(np.abs(run.d_true) < 0.5 * run.lane_width)
+    assert float(np.linalg.norm(run.poses[-1, 1, :2] - run.poses[0, 1, :2])) > 0.5  # it drove

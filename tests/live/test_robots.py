@@ -91,8 +91,17 @@ def test_the_link_routes_by_the_robot_field():
         LinkServer(inboxes[1], port=0, inboxes=inboxes)
 
 
-def test_several_robots_need_the_truth_sensor():
+def test_with_vision_each_camera_sees_the_other_robots(make_system):
+    system = make_system(robots=2, perception="vision")
+    for _ in range(2):
+        system.step_once()
+    seen = system.robots[1].sim.sensor.others
+    assert seen is not None and seen.shape == (1, 3)
+    np.testing.assert_allclose(seen[0], system.robots[0].vehicle.path[0], atol=1e-9)
+
+
+def test_several_robots_config():
     with pytest.raises(ValueError, match="robots"):
         LiveConfig(robots=9)
-    with pytest.raises(ValueError, match="perception truth"):
-        LiveSystem(LiveConfig(robots=2, perception="vision", link_port=0))
+    with pytest.raises(ValueError, match="learn off"):
+        LiveSystem(LiveConfig(robots=2, learn="online", link_port=0))

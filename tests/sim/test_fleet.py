@@ -95,3 +95,33 @@ def test_time_of_flight_reads_the_robot_ahead() -> None:
     assert tof.measure(close, rng)[0] >= tof.config.min_range
     with pytest.raises(ValueError):
         TofConfig(fov=0.0)
+
+
+def test_the_camera_draws_the_robot_ahead_where_it_projects() -> None:
+    """A robot 0.6 m ahead changes exactly the pixels inside its projected box; one behind
+    the camera changes nothing. The camera pose recovered from K and the homography maps
+    ground points where ground_to_image does."""
+    from fepilot.sim.camera import Camera, Effects
+
+    track = Track.straight(6.0)
+    cam = Camera(effects=Effects.none())
+    me = track.pose_at(1.0)
+    ahead, behind = track.pose_at(1.6), track.pose_at(0.5)
+    plain = cam.render(track, *me)
+    seen = cam.render(track, *me, others=np.array([ahead]))
+    changed = np.any(seen != plain, axis=2)
+    L, W, H = cam.ROBOT_BOX
+    rel = 0.6  # ahead, centred
+    corners = np.array([[rel + a * L / 2, b * W / 2, z] for a in (-1, 1) for b in (-1, 1)
+                        for z in (0.0, H)])
+    uv, depth = cam.calibration.project(corners)
+    assert np.all(depth > 0)
+    u0, v0 = np.floor(uv.min(axis=0)) - 2
+    u1, v1 = np.ceil(uv.max(axis=0)) + 2
+    rows, cols = np.nonzero(changed)
+    assert rows.size > 500  # the box covers a good patch of the image
+    assert cols.min() >= u0 and cols.max() <= u1 and rows.min() >= v0 and rows.max() <= v1
+    assert np.array_equal(cam.render(track, *me, others=np.array([behind])), plain)
+    ground = np.array([[0.5, 0.0], [0.8, -0.1]])
+    proj, _ = cam.calibration.project(np.column_stack([ground, np.zeros(2)]))
+    np.testing.assert_allclose(proj, cam.calibration.ground_to_image(ground), atol=1e-6)

@@ -131,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
 
         n = 10 if args.runs is None else args.runs
         fleet = FleetSpec(seeds=tuple(range(args.seed, args.seed + n)),
-                          duration=60.0 if args.duration is None else args.duration)
+                          duration=60.0 if args.duration is None else args.duration,
+                          perception=args.perception)
         print(run_fleet(fleet, args.out or "runs/fleet", progress=not args.quiet)["text"])
         return 0
     if args.kind == "trust":

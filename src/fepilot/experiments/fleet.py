@@ -100,8 +100,11 @@ class FleetSpec:
     seeds: tuple[int, ...] = tuple(range(10))
     duration: float = 60.0
     wheel_noise: float = 0.01
+    perception: str = "truth"
 
     def __post_init__(self) -> None:
+        if self.perception not in ("truth", "vision"):
+            raise ValueError(f"perception must be 'truth' or 'vision', got {self.perception!r}")
         if not 1 <= len(self.robots) <= 8:
             raise ValueError(f"a fleet has 1 to 8 robots, got {len(self.robots)}")
         if len({r.name for r in self.robots}) != len(self.robots):
@@ -151,12 +154,15 @@ def controllers(robots: Sequence[RobotSpec], gap: bool = True) -> list[Controlle
 def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int,
              duration: float, track: Track | None = None, wheel_noise: float = 0.01,
              sensing: SensingNoise = REALISTIC_SENSING,
-             progress: Callable[[int], None] | None = None) -> FleetRun:
+             progress: Callable[[int], None] | None = None,
+             perception: str = "truth") -> FleetRun:
     """Run the fleet for ``duration`` s on ``track`` (default the paper's loop).
 
     Every period: lane poses and ranges of all robots as arrays; one ``act_batch`` per distinct
     controller with each robot's gap (docs/fleet.md); Stop is (0, 0); a collided robot stays
-    stopped.
+    stopped. With ``perception = "vision"`` each robot's lane pose comes from its own camera
+    (which draws the other robots) and the lane-pose estimator, robot by robot (rendering is the
+    cost); a robot whose estimate is unknown stands for the step.
     """
     trk = track or Track.loop()
     # the robots driving the other way see the road through its other lane (the same world)
@@ -176,6 +182,11 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
     fleet = Fleet(np.array([(back if r.direction == "cw" else trk).pose_at(r.start_s)
                             for r in robots]), configs, wheel_rng)
     tof = TofSensor()
+    cams: list[Any] = []
+    if perception == "vision":
+        from fepilot.experiments.vision import VisionSensor
+
+        cams = [VisionSensor() for _ in robots]  # set-up: one camera per robot
     groups: dict[int, tuple[Controller, NDArray[np.intp]]] = {}
     for i, c in enumerate(ctrls):  # set-up: robots grouped by their controller
         g = groups.get(id(c))
@@ -205,6 +216,14 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
             lp_d, lp_phi = lp.d, lp.phi
         noise = sense_rng.standard_normal((N, 2)) * [sensing.d_std, sensing.phi_std]
         x = np.stack([lp_d + sensing.d_bias, lp_phi + sensing.phi_bias], -1) + noise
+        blind = np.zeros(N, dtype=bool)
+        for i, cam in enumerate(cams):  # vision: each robot's own camera sees the others
+            cam.others = np.delete(p, i, axis=0)
+            own = back if robots[i].direction == "cw" else trk
+            d, phi, _ = cam.measure(own, tuple(p[i]), sense_rng, t=k * dt,
+                                    command=tuple(cmds[k - 1, i]) if k else (0.0, 0.0))
+            blind[i] = not (math.isfinite(d) and math.isfinite(phi))
+            x[i] = (0.0, 0.0) if blind[i] else (d, phi)
         true_gap = tof.true_ranges(p)
         rng_now = tof.read(true_gap, tof_rng)  # the front sensors' readings
         both = np.isfinite(rng_now) & np.isfinite(last_range)
@@ -216,7 +235,7 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
         for ctrl, idx in groups.values():  # one batch per distinct controller
             sub = Obstacle(rng_now[idx], rate[idx], v_prev[idx])
             u[idx] = ctrl.act_batch(x[idx], list(pk[idx]), act_rng, obstacle=sub)
-        u[fleet.stopped] = 0.0
+        u[fleet.stopped | blind] = 0.0
         u = np.where(np.isfinite(u), u, 0.0)  # a command is never NaN
         v_prev = u[:, 0] * np.cos(x[:, 1])
         d_true[k], gap_true[k] = lp_d, true_gap
@@ -278,12 +297,13 @@ def run_fleet(spec: FleetSpec, out: str | Path, progress: bool = True) -> dict[s
             first: FleetRun | None = None
             for seed in spec.seeds:
                 run = simulate(spec.robots, ctrls, seed, spec.duration,
-                               wheel_noise=spec.wheel_noise)
+                               wheel_noise=spec.wheel_noise, perception=spec.perception)
                 first = first or run
                 runs.append({"seed": seed, "collisions": [list(c) for c in run.collisions],
                              "robots": robot_metrics(run, ctrls)})
                 bar.update(1)
             metrics = {"experiment": "fleet", "variant": name, "gap_cost": gap,
+                       "perception": spec.perception,
                        "seeds": list(spec.seeds), "duration_s": spec.duration,
                        "collisions": int(sum(len(r["collisions"]) for r in runs)),
                        "runs_with_collision": int(sum(bool(r["collisions"]) for r in runs)),

@@ -45,6 +45,8 @@ class VisionSensor:
         self.frame: NDArray[np.uint8] | None = None
         self.last: LaneEstimate | None = None
         self.kappa = math.nan  # curvature of the estimated road shape, 1/m
+        #: World poses (K, 3) of the other robots on the road, drawn into the next frame.
+        self.others: NDArray[np.float64] | None = None
         self._t: float | None = None
 
     def reset(self) -> None:
@@ -62,7 +64,7 @@ class VisionSensor:
         command: tuple[float, float],
     ) -> tuple[float, float, float | None]:
         """Render at the true ``pose`` and estimate; (nan, nan, confidence) when unknown."""
-        self.frame = self.camera.render(track, *pose, rng)
+        self.frame = self.camera.render(track, *pose, rng, others=self.others)
         if self._t is None:
             e = self.estimator.process(self.frame)
         else:

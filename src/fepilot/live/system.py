@@ -36,6 +36,7 @@ import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -90,17 +91,20 @@ class LiveRobot:
     motion: tuple[float, NDArray[np.float64]]
     collided: bool = False
 
+
 #: Columns of log.csv beyond the experiments' (RunLog.COLUMNS).
 LIVE_COLUMNS: tuple[str, ...] = ("wall_time", "episode", "safe", "halt", "compute_ms", "known")
 
 
-def _camera_renderer(track: Track) -> RenderFn:
+def _camera_renderer(track: Track,
+                     others: Callable[[], NDArray[np.float64] | None] | None = None) -> RenderFn:
     from fepilot.sim.camera import Camera, Effects
 
     camera = Camera(effects=Effects.none())  # a steady picture: no per-frame lighting draws
 
     def render(pose: Pose) -> NDArray[np.uint8]:
-        return camera.render(track, pose[0], pose[1], pose[2])
+        return camera.render(track, pose[0], pose[1], pose[2],
+                             others=None if others is None else others())
 
     return render
 
@@ -145,9 +149,9 @@ class LiveSystem:
         self.inbox = PreferenceInbox(config.timeout_s, config.safe_mode,
                                      operators=config.operators)
         many = config.robots > 1
-        if many and (config.perception != "truth" or config.learn != "off"):
-            raise ValueError("several robots need --perception truth (the camera draws no other "
-                             "robots yet) and --learn off (one model per robot is not there yet)")
+        if many and config.learn != "off":
+            raise ValueError("several robots need --learn off (one learned model per robot is "
+                             "not there yet)")
         drive = DriveConfig(on_unknown=SafeReaction(config.on_unknown), learn=config.learn,
                             tof=many)
         # the one drive loop, on the monotonic clock of the inbox (its timeouts are real time)
@@ -165,8 +169,8 @@ class LiveSystem:
             inbox = PreferenceInbox(config.timeout_s, config.safe_mode,
                                     operators=config.operators)
             self.robots.append(LiveRobot(
-                car, SimulatedRobot(self.track, car, make_sensor("truth", noise=self.testbed
-                                                                 .sensing, params=p), s_rng),
+                car, SimulatedRobot(self.track, car, make_sensor(
+                    config.perception, noise=self.testbed.sensing, params=p), s_rng),
                 inbox, DriveLoop(self.controller, drive, inbox, p_rng), start,
                 (now0, np.array([start]))))
         self._tof_rng = rng.spawn(1)[0]
@@ -174,8 +178,8 @@ class LiveSystem:
         self.selected = 0
         self.link = LinkServer(self.inbox, config.link_host, config.link_port, config.link_token,
                                inboxes=[r.inbox for r in self.robots] if many else None)
-        self.frames = FrameStream(render or _camera_renderer(self.track), self.pose_now,
-                                  config.camera_fps, config.jpeg_quality)
+        self.frames = FrameStream(render or _camera_renderer(self.track, self._others_seen),
+                                  self.pose_now, config.camera_fps, config.jpeg_quality)
         self.state: Board[dict[str, Any]] = Board(
             {}, history=math.ceil(config.history_s / p.dt))
         self._stop = threading.Event()
@@ -319,6 +323,13 @@ class LiveSystem:
             self.selected = robot
         self._publish_idle()
 
+    def _others_seen(self) -> NDArray[np.float64] | None:
+        """The poses of the robots the selected one's camera can see (None: alone)."""
+        if len(self.robots) < 2:
+            return None
+        k = self.selected
+        return np.array([r.vehicle.pose for i, r in enumerate(self.robots) if i != k])
+
     @property
     def selected_inbox(self) -> PreferenceInbox:
         """The inbox of the robot the console drives."""
@@ -396,8 +407,11 @@ class LiveSystem:
             for r, g in zip(self.robots, ranges, strict=True):
                 r.loop.on_range(float(g))
         steps = []
+        every = np.array([r.vehicle.pose for r in self.robots])
         for i, r in enumerate(self.robots):  # each robot's own drive loop (1-8, at 5 Hz)
             pose = r.vehicle.pose
+            if len(self.robots) > 1 and hasattr(r.sim.sensor, "others"):  # its camera sees them
+                r.sim.sensor.others = np.delete(every, i, axis=0)
             status = r.inbox.status()
             truth = self.track.lane_pose(*pose)
             r.sim.sense(r.loop, t, real_time=True)

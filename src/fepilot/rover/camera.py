@@ -16,7 +16,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from fepilot.rover.yamlmini import loads
 
@@ -301,6 +301,30 @@ class CameraCalibration:
         n = np.column_stack([r, np.ones(len(r))]) @ Kinv.T
         pts, _ = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.D)
         return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+
+    def pose(self) -> tuple[FloatArray, FloatArray]:
+        """The camera's rotation R (3, 3) and translation t (3,), p_cam = R p_robot + t (robot
+        frame: x ahead, y left, z up), recovered from K and the ground homography: the inverse
+        homography is K [r1 r2 t] up to scale (the ground is z = 0), r3 = r1 x r2."""
+        M = np.linalg.inv(self.K) @ np.linalg.inv(self.H)
+        M = M / np.linalg.norm(M[:, 0])
+        if (M @ np.array([1.0, 0.0, 1.0]))[2] < 0:  # the ground ahead lies in front of it
+            M = -M
+        r1, r2, t = M[:, 0], M[:, 1], M[:, 2]
+        R = np.column_stack([r1, r2, np.cross(r1, r2)])
+        u, _, vt = np.linalg.svd(R)  # the nearest rotation (calibrations are not exact)
+        return np.asarray(u @ vt, dtype=np.float64), np.asarray(t, dtype=np.float64)
+
+    def project(self, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Robot-frame points (N, 3) -> raw pixel coordinates (N, 2) and their depth (N,)
+        along the optical axis (positive: in front of the camera; distortion applied)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        R, t = self.pose()
+        depth = p @ R[2] + t[2]
+        rvec, _ = cv2.Rodrigues(R)
+        uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), rvec, t, self.K,
+                                  self.D if self.has_distortion else np.zeros(4))
+        return np.asarray(uv, dtype=np.float64).reshape(-1, 2), np.asarray(depth)
 
     def scaled(self, width: int, height: int) -> CameraCalibration:
         """The same camera for a resized image (intrinsics and homography rescaled)."""

@@ -319,8 +319,12 @@ class Camera:
         y: float,
         theta: float,
         rng: np.random.Generator | None = None,
+        others: Any = None,
     ) -> NDArray[np.uint8]:
         """Render the onboard view at robot pose (x, y, theta) (world m, rad).
+
+        ``others`` (K, 3): the world poses of other robots, drawn as boxes of a Duckiebot's
+        footprint and height (:meth:`draw_robots`).
 
         Returns
         -------
@@ -370,7 +374,44 @@ class Camera:
                             interpolation=cv2.INTER_LINEAR)
             near = block[self._rs :]
             near[...] = up[2 : 2 + near.shape[0], 2 : 2 + near.shape[1]]  # drop the padding
+        if others is not None and len(others):
+            self.draw_robots(out, (x, y, theta), others)
         return self._effects(out, rng)
+
+    #: A Duckiebot as the camera sees it: footprint (m), height (m), body and top colours (BGR).
+    ROBOT_BOX = (0.18, 0.13, 0.10)
+    ROBOT_SIDE, ROBOT_TOP = (38, 38, 42), (70, 70, 78)
+
+    def draw_robots(self, img: NDArray[np.uint8], pose: tuple[float, float, float],
+                    others: Any) -> NDArray[np.uint8]:
+        """Draw other robots (K, 3 world poses) into ``img`` seen from ``pose``: boxes of a
+        Duckiebot's footprint and height, their visible faces filled far to near; a box with a
+        corner behind the camera is not drawn."""
+        o = np.asarray(others, dtype=np.float64).reshape(-1, 3)
+        L, W, Hb = self.ROBOT_BOX
+        base = np.array([[L / 2, -W / 2], [L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2]])
+        c0, s0 = math.cos(pose[2]), math.sin(pose[2])
+        ci, si = np.cos(o[:, 2]), np.sin(o[:, 2])
+        wx = o[:, None, 0] + ci[:, None] * base[:, 0] - si[:, None] * base[:, 1]  # (K, 4)
+        wy = o[:, None, 1] + si[:, None] * base[:, 0] + ci[:, None] * base[:, 1]
+        dx, dy = wx - pose[0], wy - pose[1]  # into the camera robot's frame
+        rx, ry = c0 * dx + s0 * dy, -s0 * dx + c0 * dy
+        K = len(o)
+        pts = np.concatenate([np.stack([rx, ry, np.zeros_like(rx)], -1),
+                              np.stack([rx, ry, np.full_like(rx, Hb)], -1)], axis=1)  # (K, 8, 3)
+        uv, depth = self.calibration.project(pts.reshape(-1, 3))
+        uv, depth = uv.reshape(K, 8, 2), depth.reshape(K, 8)
+        faces = [(0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (4, 5, 6, 7)]
+        order = np.argsort(-depth.mean(axis=1))  # the farthest first
+        for k in order:  # a few robots in view
+            if np.any(depth[k] < 0.02) or np.hypot(rx[k].mean(), ry[k].mean()) > 4.0:
+                continue
+            polys = sorted(faces, key=lambda f: -float(depth[k, list(f)].mean()))
+            for f in polys:
+                color = self.ROBOT_TOP if f == faces[-1] else self.ROBOT_SIDE
+                cv2.fillConvexPoly(img, np.round(uv[k, list(f)] * 16).astype(np.int32), color,
+                                   cv2.LINE_AA, 4)
+        return img
 
     def _effects(self, img: Any, rng: np.random.Generator | None) -> NDArray[np.uint8]:
         e = self.effects
