@@ -87,6 +87,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--horizons", default="1,3,10", metavar="H,H,...",
                    help="horizon only: the look-ahead H of each compared controller "
                    "(default 1,3,10; 1 = the paper)")
+    p.add_argument("--randomize-fleet", action="store_true",
+                   help="fleet only: a held-out layout per seed (the robots' gaps along the loop "
+                   "and their cruise speeds drawn; docs/fleet.md)")
     p.add_argument("--preview", action="store_true",
                    help="horizon only: drive the lap with the curvature preview (the road's "
                    "curvature in the model and ahead in the look-ahead; docs/horizon.md)")
@@ -132,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         n = 10 if args.runs is None else args.runs
         fleet = FleetSpec(seeds=tuple(range(args.seed, args.seed + n)),
                           duration=60.0 if args.duration is None else args.duration,
-                          perception=args.perception)
+                          perception=args.perception, randomize=args.randomize_fleet)
         print(run_fleet(fleet, args.out or "runs/fleet", progress=not args.quiet)["text"])
         return 0
     if args.kind == "trust":

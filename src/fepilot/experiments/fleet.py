@@ -14,6 +14,7 @@ map, the gaps over time) per variant, ``OUT/fleet.png`` the comparison.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -101,6 +102,7 @@ class FleetSpec:
     duration: float = 60.0
     wheel_noise: float = 0.01
     perception: str = "truth"
+    randomize: bool = False
 
     def __post_init__(self) -> None:
         if self.perception not in ("truth", "vision"):
@@ -136,6 +138,28 @@ def _schedule(spec: RobotSpec, rng: np.random.Generator, duration: float) -> Sch
     if spec.schedule == "conflicting":
         return random_conflicting_schedule(rng, duration)
     return Schedule.constant("F" if spec.schedule == "forward" else "none", name=spec.schedule)
+
+
+def randomized(robots: Sequence[RobotSpec], rng: np.random.Generator,
+               length: float) -> tuple[RobotSpec, ...]:
+    """A held-out layout of the same fleet: the robots' order along the loop kept, their gaps
+    drawn (at least 0.4 m between robots), every robot's cruise speed v_ref drawn in
+    [0.08, 0.2] m/s (so the leader need not be the slowest)."""
+    N = len(robots)
+    free = length - 0.4 * N
+    cuts = np.sort(rng.uniform(0.0, free, N))
+    starts = np.cumsum(np.diff(np.concatenate([[0.0], cuts])) + 0.4)
+    starts = (starts - starts[-1] + length) % length  # robot 0 ahead, as in the default
+    order = np.argsort(-np.array([r.start_s for r in robots]))
+    out = list(robots)
+    for rank, i in enumerate(order):  # a handful of robots
+        r = robots[i]
+        v_ref = float(rng.uniform(0.08, 0.2))
+        over = dict(r.overrides)
+        over.update(v_ref=v_ref, v_max=max(float(over.get("v_max", 0.25)), v_ref + 0.05))
+        out[i] = dataclasses.replace(r, start_s=float(starts[N - 1 - rank]),
+                                     overrides=tuple(sorted(over.items())))
+    return tuple(out)
 
 
 def controllers(robots: Sequence[RobotSpec], gap: bool = True) -> list[Controller]:
@@ -296,14 +320,19 @@ def run_fleet(spec: FleetSpec, out: str | Path, progress: bool = True) -> dict[s
             runs: list[dict[str, Any]] = []
             first: FleetRun | None = None
             for seed in spec.seeds:
-                run = simulate(spec.robots, ctrls, seed, spec.duration,
+                robots = spec.robots
+                if spec.randomize:  # a held-out layout per seed
+                    robots = randomized(spec.robots, np.random.default_rng(30_000 + seed),
+                                        Track.loop().length)
+                    ctrls = controllers(robots, gap)
+                run = simulate(robots, ctrls, seed, spec.duration,
                                wheel_noise=spec.wheel_noise, perception=spec.perception)
                 first = first or run
                 runs.append({"seed": seed, "collisions": [list(c) for c in run.collisions],
                              "robots": robot_metrics(run, ctrls)})
                 bar.update(1)
             metrics = {"experiment": "fleet", "variant": name, "gap_cost": gap,
-                       "perception": spec.perception,
+                       "perception": spec.perception, "randomized_layout": spec.randomize,
                        "seeds": list(spec.seeds), "duration_s": spec.duration,
                        "collisions": int(sum(len(r["collisions"]) for r in runs)),
                        "runs_with_collision": int(sum(bool(r["collisions"]) for r in runs)),
