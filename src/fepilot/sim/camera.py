@@ -404,7 +404,8 @@ class Camera:
         faces = [(0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (4, 5, 6, 7)]
         order = np.argsort(-depth.mean(axis=1))  # the farthest first
         for k in order:  # a few robots in view
-            if np.any(depth[k] < 0.02) or np.hypot(rx[k].mean(), ry[k].mean()) > 4.0:
+            if (np.any(depth[k] < 0.02) or np.hypot(rx[k].mean(), ry[k].mean()) > 4.0
+                    or not np.all(np.abs(uv[k]) < 1e5)):  # behind, far, or off any image
                 continue
             polys = sorted(faces, key=lambda f: -float(depth[k, list(f)].mean()))
             for f in polys:
