@@ -278,7 +278,7 @@ function renderText() {
   $("pref-big").style.borderTopColor = info.color;
   $("pref-big").dataset.pref = state.preference;
   const reason = state.safe ? `safe mode (${state.reason})`
-    : state.operator_mode === "shared" ? `pooled: ${(state.operators || []).length} operators`
+    : state.operator_mode === "shared" ? `pooled: ${(state.operators || []).length} operator${(state.operators || []).length === 1 ? "" : "s"}`
     : `driver ${state.driver || ""}`;
   $("pref-reason").textContent = reason;
   $("cam-pref").textContent = `${info.glyph}  ${info.label}`;
