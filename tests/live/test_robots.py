@@ -105,3 +105,26 @@ def test_several_robots_config():
         LiveConfig(robots=9)
     with pytest.raises(ValueError, match="learn off"):
         LiveSystem(LiveConfig(robots=2, learn="online", link_port=0))
+
+
+def test_each_robot_arbitrates_its_own_driver():
+    """Single-driver inboxes per robot: two connections may drive two robots; a second one on
+    the same robot is told that another operator drives it."""
+    inboxes = [PreferenceInbox(timeout_s=5.0) for _ in range(2)]
+    server = LinkServer(inboxes[0], port=0, inboxes=inboxes).start()
+    try:
+        a, b = connect(server.port), connect(server.port)
+        a.sendall(b'{"preference": "F", "robot": 1}\n')
+        assert until(lambda: inboxes[1].current() is Preference.FORWARD)
+        b.sendall(b'{"preference": "L", "robot": 1}\n')
+        b.settimeout(5)
+        got = b""
+        while b"another operator" not in got:
+            got += b.recv(4096)
+        assert inboxes[1].current() is Preference.FORWARD
+        b.sendall(b'{"preference": "R", "robot": 0}\n')  # robot 0 is free
+        assert until(lambda: inboxes[0].current() is Preference.RIGHT)
+        a.close()
+        b.close()
+    finally:
+        server.stop()

@@ -81,7 +81,9 @@ class LinkServer:
         Connections held at once (driver and watchers); more are refused.
     inboxes : sequence of PreferenceInbox, optional
         One inbox per robot (``fepilot serve --robots N``): a connection drives the robot its
-        first JSON ``robot`` field names (default 0, and always 0 for the byte protocol).
+        latest JSON ``robot`` field named (default 0, and always 0 for the byte protocol); every
+        connection is accepted and each robot's inbox arbitrates its own drivers (a refused
+        preference gets an error line).
     """
 
     def __init__(
@@ -338,7 +340,12 @@ class LinkServer:
             conn.last_pref = submit
             inbox = self.inboxes[conn.robot]
             changed = inbox.current() != submit
-            inbox.submit(submit, conn.name)
+            if not inbox.submit(submit, conn.name) and len(self.inboxes) > 1:
+                conn.n_invalid += 1
+                if conn.n_invalid <= 10 and conn.parser.mode == "json":
+                    self._send_line(conn, {"type": "error", "error": f"robot {conn.robot}: "
+                                           f"another operator is driving ({inbox.driver})"})
+                changed = False
             if changed:
                 self._broadcast({"type": "state", "preference": submit.value})
         if greet and conn.parser.mode == "json" and not conn.welcomed:
