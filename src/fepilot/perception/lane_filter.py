@@ -24,6 +24,7 @@ from fepilot.perception.votes import (
     LaneGeometry,
     SegmentFrame,
     ShapeTable,
+    arc_position,
     from_dict,
     shape_votes,
 )
@@ -90,6 +91,10 @@ class LaneFilterConfig:
     shape_prune, shape_coarse : float, int
         Shape hypotheses scored per frame: those with prob >= prune x max, all pure pieces,
         and every coarse-th change point leaving the current piece.
+    shape_mix : float
+        The belief is updated by the vote histograms of the scored shapes with posterior >=
+        shape_mix x the largest one, mixed by their posterior (the pose evidence marginalized
+        over the shape), in [0, 1].
     free_speed, free_speed_sigma : float
         Speed assumed when the motion is unknown (``diffuse``) and its uncertainty (the
         change points ahead are blurred by ``free_speed_sigma x dt`` per frame), m/s.
@@ -121,6 +126,7 @@ class LaneFilterConfig:
     shape_gain: float = 10.0
     shape_floor: float = 0.02
     shape_prune: float = 1e-3
+    shape_mix: float = 0.05
     shape_coarse: int = 3
     free_speed: float = 0.2
     free_speed_sigma: float = 0.1
@@ -146,6 +152,8 @@ class LaneFilterConfig:
                 raise ValueError(f"LaneFilterConfig.{name} must be >= 0, got {v!r}")
         if not 0 <= self.min_confidence <= 1 or self.max_blind_steps < 0:
             raise ValueError("LaneFilterConfig: min_confidence in [0, 1], max_blind_steps >= 0")
+        if not 0 <= self.shape_mix <= 1:
+            raise ValueError("LaneFilterConfig.shape_mix must be in [0, 1]")
         if not 0 <= self.shape_jump < 1 or self.shape_coarse < 1:
             raise ValueError("LaneFilterConfig: shape_jump in [0, 1), shape_coarse >= 1")
 
@@ -331,10 +339,17 @@ class HistogramLaneFilter:
             wu = use * sf.weight  # (E, N)
             ll = c.shape_gain * (like * wu).sum(axis=1) / np.maximum(wu.sum(axis=1),
                                                                       1e-9 * total_w)
+            ll = self._tie_hidden(sf, idx, ll, (mode.d, mode.phi))
             k = sh.update(idx, ll)
-            pos = int(np.flatnonzero(idx == k)[0])
-            w = (ok & use)[pos : pos + 1] * sf.weight  # (1, N)
-            hist = self._splat(d[pos : pos + 1], phi[pos : pos + 1], w)[0]
+            # the pose evidence marginalized over the shape: the vote histograms of the
+            # probable hypotheses, mixed by their posterior (votes every hypothesis agrees on,
+            # such as those of the near field, keep their full weight; votes that depend on
+            # an uncertain change point are spread over its possible places)
+            post = sh.prob[idx]
+            mix = np.flatnonzero(post >= c.shape_mix * float(post.max()))
+            wm = post[mix] / float(post[mix].sum())
+            w = (ok & use)[mix] * sf.weight  # (M, N)
+            hist = np.tensordot(wm, self._splat(d[mix], phi[mix], w), axes=1)
         else:
             # nothing known yet: the pure piece whose votes are the most consistent
             pure = np.flatnonzero(~np.isfinite(sh.lc[idx]))
@@ -357,6 +372,48 @@ class HistogramLaneFilter:
         self.informed = True
         self.last_votes = total
         return total
+
+    def _tie_hidden(self, sf: SegmentFrame, idx: NDArray[np.int64], ll: FloatArray,
+                    ref: tuple[float, float]) -> FloatArray:
+        """Tie the evidence of hypotheses whose change point lies nearer than every segment.
+
+        Such a hypothesis puts all of the frame's segments on its second piece: its votes
+        are those of that piece alone, moved by a rigid pose shift, so the frame cannot tell
+        where its change point is (an agreement with the belief would only echo the
+        hypothesis the belief was built with). Each gets the best evidence of its group (the
+        pure piece it becomes, and the other hidden change points leading to it): where the
+        change point lies is left to the motion model.
+
+        Parameters
+        ----------
+        sf : SegmentFrame
+            The frame's voting segments.
+        idx : array (E,) int
+            The scored hypotheses.
+        ll : array (E,)
+            Their log-likelihoods.
+        ref : (float, float)
+            The predicted pose (d, phi) the segments are placed along the lane from.
+
+        Returns
+        -------
+        array (E,)
+            The log-likelihoods with the hidden change points' groups tied.
+        """
+        sh, table = self.shapes, self._table
+        ku = table.pieces[:, None]
+        along = arc_position(np.full_like(ku, ref[0]), np.full_like(ku, ref[1]), sf.m, ku)
+        nearest = along.min(axis=1)[table.first[idx]]  # (E,): the nearest segment, each k1
+        hidden = sh.lc[idx] < nearest  # pure pieces: lc = inf, never hidden
+        if not hidden.any():
+            return ll
+        group = sh.settled[idx]
+        members = hidden | ~np.isfinite(sh.lc[idx])
+        best = np.full(sh.K, -np.inf)
+        np.maximum.at(best, group[members], ll[members])
+        out = ll.copy()
+        out[members] = best[group[members]]
+        return out
 
     def _blind(self) -> float:
         self.blind += 1

@@ -56,6 +56,10 @@ class RoadShapes:
         # the pure hypothesis a change point type becomes once reached, and the one it leaves
         self._to_pure = np.array([k_list.index(float(k)) for k in far[: self.T]], np.int64)
         self._from_pure = np.array([k_list.index(float(k)) for k in near[: self.T]], np.int64)
+        #: per hypothesis, the pure piece it becomes once its change point is reached (a
+        #: pure piece: itself)
+        self.settled = np.concatenate([np.arange(self.K, dtype=np.int64),
+                                       np.repeat(self._to_pure, self.L)])
         # per change-point type: share of its near piece's new change points (1 / (types
         # leaving that piece x cells)); per pure piece: whether any type leaves it
         n_from = np.bincount(self._from_pure, minlength=self.K)
