@@ -86,6 +86,7 @@ def test_the_look_ahead_rejects_the_turn_the_one_step_policy_follows(
     # weakened weights: the one-step policy turns left on the spot, then Forward carries it
     # into the barrier zone; three and ten steps ahead stay out of it and turn left less
     assert np.all(_per_seed(m, "weak", 1, "max_abs_d_m") > zone)
+    # simulated seconds in the barrier zone, from the run's own trace (not a wall-clock time)
     assert np.all(_per_seed(m, "weak", 1, "barrier_time_s") > 0)
     assert np.all(_per_seed(m, "weak", 1, "phi_release_rad") > 0.5)  # turned ~1 rad left
     for H in (3, 10):

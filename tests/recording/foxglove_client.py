@@ -9,6 +9,7 @@ each message then arrives as a binary ``messageData`` frame: opcode 0x01, the su
 
 from __future__ import annotations
 
+import base64
 import json
 import socket
 import struct
@@ -124,3 +125,24 @@ class FoxgloveClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def stalled_subscriber(port: int, channel: int) -> socket.socket:
+    """A raw client that does the WebSocket handshake, subscribes and then never reads."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # a tiny window, soon full
+    sock.connect(("127.0.0.1", port))
+    key = base64.b64encode(b"0123456789abcdef").decode()
+    sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
+                  f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                  f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: {SUBPROTOCOL}\r\n"
+                  "\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:  # the server's answer; then we stop reading
+        head += sock.recv(1)
+    assert head.startswith(b"HTTP/1.1 101"), head
+    sub = json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
+    assert len(sub) < 126
+    # one masked text frame (mask key 0: the payload goes as it is)
+    sock.sendall(bytes([0x81, 0x80 | len(sub)]) + b"\0\0\0\0" + sub.encode())
+    return sock

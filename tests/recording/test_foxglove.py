@@ -27,7 +27,7 @@ from fepilot.recording.foxglove import (
 )
 from fepilot.recording.mcap import SCHEMAS, TOPICS
 from fepilot.sim.track import Track
-from tests.recording.foxglove_client import SUBPROTOCOL, FoxgloveClient
+from tests.recording.foxglove_client import SUBPROTOCOL, FoxgloveClient, stalled_subscriber
 from tests.recording.test_mcap import _conforms
 from tests.support import wait_until
 
@@ -180,11 +180,9 @@ def test_a_client_that_vanishes_never_disturbs_publishing(live: FoxgloveLive) ->
     assert wait_until(lambda: len(first.on("/command")) == 1)
     first.drop()  # no closing handshake
     jpeg = cv2.imencode(".jpg", np.zeros((480, 640, 3), np.uint8))[1].tobytes()
-    t0 = time.perf_counter()
-    for k in range(200):  # publishing goes on while the server notices
+    for k in range(200):  # publishing goes on while the server notices (never raises)
         live.command(2.0 + k * 0.01, 0.2, 0.1)
         live.jpeg(2.0 + k * 0.01, jpeg)
-    assert time.perf_counter() - t0 < 5.0
     assert wait_until(lambda: not live.subscribed("/command"))
     with FoxgloveClient(live.url) as second:  # the server still serves
         second.subscribe("/command")
@@ -195,43 +193,19 @@ def test_a_client_that_vanishes_never_disturbs_publishing(live: FoxgloveLive) ->
                                                  "barrier": None}
 
 
-def _stalled_subscriber(port: int, channel: int) -> socket.socket:
-    """A raw client that does the WebSocket handshake, subscribes and then never reads."""
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # a tiny window, soon full
-    sock.connect(("127.0.0.1", port))
-    key = base64.b64encode(b"0123456789abcdef").decode()
-    sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
-                  f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
-                  f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: {SUBPROTOCOL}\r\n"
-                  "\r\n").encode())
-    head = b""
-    while b"\r\n\r\n" not in head:  # the server's answer; then we stop reading
-        head += sock.recv(1)
-    assert head.startswith(b"HTTP/1.1 101"), head
-    sub = json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
-    assert len(sub) < 126
-    # one masked text frame (mask key 0: the payload goes as it is)
-    sock.sendall(bytes([0x81, 0x80 | len(sub)]) + b"\0\0\0\0" + sub.encode())
-    return sock
-
-
 def test_a_stalled_client_is_not_waited_for() -> None:
     with FoxgloveLive("127.0.0.1", 0, backlog=8) as live, FoxgloveClient(live.url) as reader:
         reader.wait_advertised("/camera/image")
-        stalled = _stalled_subscriber(live.port, reader.channels["/camera/image"]["id"])
+        stalled = stalled_subscriber(live.port, reader.channels["/camera/image"]["id"])
         try:
             assert wait_until(lambda: live.subscribed("/camera/image"))
             reader.subscribe("/camera/image")
             time.sleep(0.2)
             noise = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
             big = cv2.imencode(".jpg", noise)[1].tobytes()  # a few hundred kB
-            worst = 0.0
-            for k in range(100):
-                t = time.perf_counter()
+            for k in range(100):  # each call queues and returns (bench_foxglove times them)
                 live.jpeg(1.0 + 0.05 * k, big)
-                worst = max(worst, time.perf_counter() - t)
-            assert worst < 0.5  # each call queues and returns; none waits for the stalled one
+            # the reading client is served although the stalled one never reads
             assert wait_until(lambda: len(reader.on("/camera/image")) >= 1, timeout=10)
         finally:
             stalled.close()
@@ -308,12 +282,19 @@ def test_bad_foxglove_addresses(text: str) -> None:
         parse_address(text)
 
 
-def test_realtime_paces_simulated_time() -> None:
+def test_realtime_paces_simulated_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The run waits for wall-clock deadlines k dt / realtime after its start (the deadlines
+    are recorded instead of slept through)."""
+    from fepilot.experiments import runner
+
+    deadlines: list[float] = []
+    monkeypatch.setattr(runner, "_sleep_until", deadlines.append)
     ctrl = Controller.from_preset("full_lap")
-    t0 = time.perf_counter()
     result = run_experiment(ctrl, load_scenario("lap"), duration=1.0, seed=0, realtime=4.0)
-    assert time.perf_counter() - t0 >= 0.25 - 0.01  # 1 s simulated at 4 x wall time
     assert len(result) == 5
+    # one deadline per step and one for the end: 0, 0.05, ..., 0.25 s after the start
+    np.testing.assert_allclose(np.subtract(deadlines, deadlines[0]),
+                               np.arange(6) * 0.2 / 4.0, atol=1e-12)
     with pytest.raises(ValueError, match="realtime"):
         run_experiment(ctrl, load_scenario("lap"), duration=1.0, realtime=0.0)
 

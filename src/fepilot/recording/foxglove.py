@@ -229,7 +229,7 @@ class FoxgloveLive(JsonRecorder):
         try:
             self._server = sdk.start_server(
                 name=name, host=host, port=port, context=self._context,
-                server_listener=_Listener(self), message_backlog_size=int(backlog))
+                server_listener=_listener(self, sdk), message_backlog_size=int(backlog))
         except RuntimeError as exc:
             for ch in self._channels.values():
                 ch.close()
@@ -367,17 +367,18 @@ class FoxgloveLive(JsonRecorder):
         self.close()
 
 
-class _Listener:
-    """The SDK's server callbacks: a new subscriber to ``/track`` gets the scene at once."""
+def _listener(live: FoxgloveLive, sdk: Any) -> Any:
+    """The SDK's server callbacks: a new subscriber to ``/track`` gets the scene at once. A
+    subclass of the SDK's ``ServerListener``, whose other callbacks do nothing."""
 
-    def __init__(self, live: FoxgloveLive) -> None:
-        self._live = live
+    class Listener(sdk.websocket.ServerListener):
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            try:
+                live._on_subscribe(str(channel.topic))
+            except Exception:  # never raise into the server's thread
+                _log.exception("Foxglove stream: on_subscribe failed")
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        try:
-            self._live._on_subscribe(str(channel.topic))
-        except Exception:  # never raise into the server's thread
-            _log.exception("Foxglove stream: on_subscribe failed")
+    return Listener()
 
 
 def _point(xy: np.ndarray, z: float = 0.0) -> dict[str, float]:
