@@ -268,8 +268,10 @@ def simulate(robots: Sequence[RobotSpec], ctrls: Sequence[Controller], seed: int
         poses[k + 1] = fleet.poses
         if progress is not None:
             progress(k + 1)
-    u_ref = {r.name: np.array([ctrls[i].u_ref(Preference(q)) for q in prefs[:, i]])
-             for i, r in enumerate(robots)}
+    u_ref = {}
+    for i, r in enumerate(robots):  # u_ref per step, looked up in each robot's table
+        table = {q: ctrls[i].u_ref(Preference(q)) for q in set(prefs[:, i].tolist())}
+        u_ref[r.name] = np.array([table[q] for q in prefs[:, i].tolist()])
     hits = [(names[c.i], names[c.j], c.t) for c in fleet.collisions]
     return FleetRun(names, np.arange(K) * dt, poses, d_true, gap_true, cmds, prefs, hits,
                     fleet.stopped.copy(), trk.lane_width, u_ref)

@@ -47,7 +47,6 @@ VARIANTS: tuple[tuple[str, str, dict[str, float]], ...] = (
                                 "gamma_c": 0.25}) for trust in ("fixed", "learned")),
 )
 OPERATORS: tuple[str, ...] = ("cooperative", "adversarial")
-COLORS = {"cooperative": "#00b894", "adversarial": "#d63031"}
 PUSH_S, PAUSE_S = (1.0, 2.5), (0.3, 1.0)  # the adversary's pushes and pauses, s
 
 

@@ -189,8 +189,6 @@ class LiveSystem:
         self._lock = threading.Lock()
         self._paused = False
         self._reset_requested = False
-        self._motion: tuple[float, NDArray[np.float64]] = (
-            time.perf_counter(), np.array([self.start_pose]))
         self.step_index = 0
         self.episode = 0
         self.command: tuple[float, float] = (0.0, 0.0)
@@ -437,13 +435,13 @@ class LiveSystem:
             r.sim.actuate(held)  # held for dt, integrated at the vehicle's sub-step
             r.motion = (now, r.vehicle.path.copy())
         self.command = (steps[0][2].v, steps[0][2].omega)
-        self._motion = self.robots[0].motion
         self._path.append(self.vehicle.path[1:].copy())
         if len(self.robots) > 1:
             self._collisions()
         self.step_index += 1
         status, _, s, row = steps[selected]
-        snap = self._snapshot(row, status, s, now, self.robots[selected].vehicle)
+        snap = self._snapshot(row, status, s, now, self.robots[selected].vehicle,
+                              [st for st, _, _, _ in steps])
         self.state.publish(snap)
         return snap
 
@@ -460,12 +458,13 @@ class LiveSystem:
                         self.loop.mcap.log(self.loop.log_time(), f"robot {k} collided: stopped",
                                            level="warning")
 
-    def _robots_state(self) -> dict[str, Any]:
-        """Every robot for the map: pose, preference in force, command, collided."""
+    def _robots_state(self, statuses: list[Any] | None = None) -> dict[str, Any]:
+        """Every robot for the map: pose, preference in force, driver, collided (``statuses``:
+        the inboxes' of this step, when the caller has them)."""
         out = []
         for i, r in enumerate(self.robots):  # a handful of robots
             x, y, th = r.vehicle.pose
-            st = r.inbox.status()
+            st = r.inbox.status() if statuses is None else statuses[i]
             out.append({"index": i, "pose": {"x": x, "y": y, "theta": th},
                         "preference": st.preference.value, "driver": st.driver,
                         "collided": r.collided})
@@ -484,8 +483,9 @@ class LiveSystem:
             self._metrics_written_at = row["wall_time"]
             self.write_metrics()
 
-    def _snapshot(self, row: dict[str, Any], status: Any, s: Step,
-                  now: float, vehicle: Vehicle | None = None) -> dict[str, Any]:
+    def _snapshot(self, row: dict[str, Any], status: Any, s: Step, now: float,
+                  vehicle: Vehicle | None = None,
+                  statuses: list[Any] | None = None) -> dict[str, Any]:
         pol = s.policy
         probs: NDArray[np.float64] = np.zeros(0) if pol is None else pol.probs
         index = -1
@@ -512,7 +512,7 @@ class LiveSystem:
             "camera_fps": round(self.frames.fps, 2),
             "q": [] if pol is None else [round(float(q), 5) for q in np.exp(pol.log_q_u)],
             **self._operators(status, s),
-            **self._robots_state(),
+            **self._robots_state(statuses),
         })
 
     def _operators(self, status: Any, s: Step) -> dict[str, Any]:

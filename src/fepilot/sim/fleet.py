@@ -109,7 +109,6 @@ class Fleet:
         self._gain_v, self._gain_w, self._trim = col("speed_gain"), col("turn_gain"), col("trim")
         self._noise, self._base = col("wheel_noise_std"), col("wheel_base")
         self._w_max, self._dead = col("wheel_speed_max"), col("wheel_deadband")
-        self.body = np.zeros((len(p), 2))  # the body (v, omega) achieved in the last period
 
     @property
     def n(self) -> int:
@@ -148,7 +147,6 @@ class Fleet:
             raise ValueError(f"commands must be finite, shape ({self.n}, 2), got {u.shape}")
         body = self._body(u)
         body[self.stopped] = 0.0
-        self.body = body
         x0 = self._pose
         # broad phase: footprints can only touch within their diagonal, plus what both move
         reach = np.hypot(ROBOT_LENGTH, ROBOT_WIDTH) + 2 * np.max(np.abs(body[:, 0])) * self.period
