@@ -155,7 +155,7 @@ class RoverPotential:
             x=xs, u_ref=u_ref, prior_weight=np.asarray(weight, dtype=np.float64),
             sigma_u=np.array([p.sigma_v, p.sigma_omega]), dt=controller.environment_model.dt,
             sigma_p=p.sigma_p, sigma_q=p.sigma_q, A_x=coef[:, 0:2], A_u=coef[:, 2:4],
-            b_q=gm.dt * coef[:, 4] + np.asarray(gm.intercept, dtype=np.float64), cost=cost,
+            b_q=np.asarray(gm.dt * coef[:, 4] + gm.intercept, dtype=np.float64), cost=cost,
             expectation=p.expectation, gh_order=p.gh_order,
             lower=np.array([0.0, -p.omega_max]), upper=np.array([p.v_max, p.omega_max]),
             gamma_progress=gamma, v_ref=p.v_ref,
