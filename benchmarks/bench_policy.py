@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -92,27 +93,39 @@ def main() -> None:
           f"policy_batch {t_probs * 1e3:.3f} ms (target < 5 ms)")
 
     # With the learnable environment model (docs/learning.md): the general path with the full
-    # predictive covariance, against the per-action loop of the authors above.
-    from fepilot.rover.env_model import EnvContext, LearnedLaneModel, LearnedLaneModelConfig
+    # predictive covariance, against the per-action loop of the authors above; both learners.
+    for estimator in ("filter", "regression"):
+        _learned(estimator, ctrl, states, rng, k, t_base)
 
-    model = LearnedLaneModel(LearnedLaneModelConfig(dt=ctrl.params.dt))
+
+def _learned(estimator: str, ctrl: Controller, states: np.ndarray, rng: np.random.Generator,
+             k: Iterator[int], t_base: float) -> None:
+    """Controller.act with a learnable environment model, at the prior and after 300
+    observations, and one observe."""
+    from fepilot.rover.env_model import EnvContext, LearnedLaneModelConfig, make_environment_model
+
+    model = make_environment_model(LearnedLaneModelConfig(dt=ctrl.params.dt, estimator=estimator))
     learned = Controller(ctrl.params.replace(generative_state="environment"),
                          environment_model=model)
     ctx = EnvContext(u_hist=np.tile([0.2, 0.3], (model.config.history, 1)), kappa=2.4)
-    t_learn = time_per_call(lambda: learned.act(states[next(k) % 64], "F", context=ctx), 300)
     u0 = np.array([0.2, 0.5])  # driving: inside the model's operating region (min_speed)
-    x0 = states[:, None, :] + rng.normal(0.0, [0.01, 0.05], (64, 2))[:, None, :]
+    x0 = states + rng.normal(0.0, [0.01, 0.05], (64, 2))
 
     def observe() -> None:
         i = next(k) % 64
-        model.observe(states[i], u0, ctx, x0[i, 0])
+        model.observe(states[i], u0, ctx, x0[i])
 
+    def act() -> None:
+        learned.act(states[next(k) % 64], "F", context=ctx)
+
+    t_fresh = time_per_call(act, 100)
     t_obs = time_per_call(observe, 300)
+    t_learn = time_per_call(act, 300)
     assert model.accepted > 0 and model.skipped == 0
-    print(f"learned environment model (M = {learned.M}): Controller.act {t_learn * 1e3:.3f} "
-          f"ms/step, {t_base / t_learn:.0f}x the authors' loop; observe {t_obs * 1e3:.3f} ms "
-          f"(target: both well inside the 200 ms period)")
-
+    print(f"learned environment model, {estimator} (M = {learned.M}): Controller.act "
+          f"{t_fresh * 1e3:.3f} ms/step at the prior, {t_learn * 1e3:.3f} ms after 300 "
+          f"observations ({t_base / t_learn:.0f}x the authors' loop); observe "
+          f"{t_obs * 1e3:.3f} ms (target: both well inside the 200 ms period)")
 
 if __name__ == "__main__":
     main()

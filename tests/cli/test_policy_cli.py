@@ -44,7 +44,15 @@ def test_train_model_reproduces_shipped_file(tmp_path):
 
     out = fepilot("train-model", "--out", str(tmp_path / "m.npz"))
     assert out.returncode == 0, out.stderr
-    assert (tmp_path / "m.npz").read_bytes() == default_model_path().read_bytes()
+    # the same regression to rounding (the last bits depend on the machine's BLAS) ...
+    with np.load(tmp_path / "m.npz") as ours, np.load(default_model_path()) as shipped:
+        assert sorted(ours.files) == sorted(shipped.files)
+        for key in shipped.files:
+            np.testing.assert_allclose(ours[key], shipped[key], rtol=1e-12, atol=1e-14)
+    # ... and the same bytes when trained twice on one machine
+    again = fepilot("train-model", "--out", str(tmp_path / "again.npz"))
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "again.npz").read_bytes() == (tmp_path / "m.npz").read_bytes()
 
 
 def test_train_model_from_logs_learns_a_mismatched_robot(tmp_path):
@@ -54,7 +62,8 @@ def test_train_model_from_logs_learns_a_mismatched_robot(tmp_path):
     from fepilot.experiments.output import write_log
     from fepilot.experiments.runner import REALISTIC_SENSING, Testbed, run_experiment
     from fepilot.human.scripted import load_scenario
-    from fepilot.rover.env_model import LearnedLaneModel
+    from fepilot.rover.env_filter import FilteredLaneModel
+    from fepilot.rover.env_model import load_environment_model
     from fepilot.rover.model import LinearStateModel
 
     r = run_experiment(Controller.from_preset("full_lap"), load_scenario("lap"), kind="lap",
@@ -65,8 +74,9 @@ def test_train_model_from_logs_learns_a_mismatched_robot(tmp_path):
                   str(tmp_path / "env_model.npz"), "--generative", str(tmp_path / "q.npz"),
                   "--quiet")
     assert out.returncode == 0, out.stderr
-    model = LearnedLaneModel.load(tmp_path / "env_model.npz")
-    assert model.bank.n > 200  # transitions learned (the rest: crawling, turning in place)
+    model = load_environment_model(tmp_path / "env_model.npz")
+    assert isinstance(model, FilteredLaneModel)  # the default learner
+    assert model.accepted > 200  # transitions learned (the rest: crawling, turning in place)
     lines = {ln.split()[0]: ln for ln in out.stdout.splitlines() if ln.startswith("  ")}
     nominal, learned = (float(w) for w in lines["phi'"].replace("rad,", "").split()[3::2])
     assert learned < 0.8 * nominal, out.stdout

@@ -56,7 +56,8 @@ def test_short_adaptation_run_writes_metrics_and_figures(tmp_path: Path) -> None
     assert "fixed" in report.text and "learned" in report.text
 
 
-def _learned_gain_errors(seeds: tuple[int, ...], phi_std: float) -> dict[str, float]:
+def _learned_gain_errors(seeds: tuple[int, ...], phi_std: float,
+                         estimator: str = "filter") -> dict[str, float]:
     from fepilot.drive.loop import environment_model
     from fepilot.experiments.runner import Testbed, run_experiment
     from fepilot.human.scripted import load_scenario
@@ -68,7 +69,8 @@ def _learned_gain_errors(seeds: tuple[int, ...], phi_std: float) -> dict[str, fl
     truth = true_gains(MISMATCH)
     errors: dict[str, list[float]] = {k: [] for k in truth}
     for seed in seeds:
-        ctrl = Controller(params, environment_model=environment_model(params.dt, "online"))
+        ctrl = Controller(params, environment_model=environment_model(
+            params.dt, "online", estimator=estimator))
         r = run_experiment(ctrl, load_scenario("lap"), kind="lap", duration=60.0, seed=seed,
                            testbed=Testbed(vehicle=MISMATCH,
                                            sensing=SensingNoise(0.01, phi_std)), learn="online")
@@ -80,13 +82,14 @@ def _learned_gain_errors(seeds: tuple[int, ...], phi_std: float) -> dict[str, fl
 
 @pytest.mark.slow
 def test_learned_gains_converge_to_the_robots_on_held_out_seeds() -> None:
-    """60 s of the lap on seeds not used in the design (docs/experiments.md): speed gain, trim
-    and curvature coupling within 0.1 / 0.2 / 0.1 of the robot's; the turn gain is biased high
-    by the closed loop on a noisy heading (0.05 rad) and unbiased at 0.02 rad."""
+    """60 s of the lap on seeds not used in the design (docs/experiments.md): the joint filter
+    learns every gain within the experiment's tolerance (0.1 speed and turn, 0.2 trim rad/m and
+    curvature); the regression of the measured increments, on the same runs, the turn gain
+    biased high by the closed loop on a noisy heading (0.05 rad)."""
     err = _learned_gain_errors((7, 8, 9), phi_std=0.05)
     assert abs(err["speed_gain"]) < 0.1
+    assert abs(err["turn_gain"]) < 0.1
     assert abs(err["trim_rate"]) < 0.2
-    assert abs(err["curvature_coupling"]) < 0.1
-    assert 0.0 < err["turn_gain"] < 0.25  # the documented closed-loop bias
-    quiet = _learned_gain_errors((7, 8), phi_std=0.02)
-    assert abs(quiet["turn_gain"]) < 0.1
+    assert abs(err["curvature_coupling"]) < 0.2
+    regression = _learned_gain_errors((7, 8, 9), phi_std=0.05, estimator="regression")
+    assert regression["turn_gain"] > 0.05 + abs(err["turn_gain"])

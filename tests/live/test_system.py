@@ -163,18 +163,19 @@ def test_vision_perception_in_the_live_loop(make_system):
 def test_online_learning_in_the_live_loop_saves_the_posterior(make_system):
     """--learn online: the live loop learns from its transitions and leaves env_model.npz,
     which the next run loads with --env-model."""
-    from fepilot.rover.env_model import LearnedLaneModel
+    from fepilot.rover.env_filter import FilteredLaneModel
+    from fepilot.rover.env_model import load_environment_model
 
     system = make_system(learn="online", ideal=True)
     system.submit("F", "test")
     for _ in range(40):
         system.step_once()
     model = system.controller.environment_model
-    assert isinstance(model, LearnedLaneModel) and model.accepted > 20
+    assert isinstance(model, FilteredLaneModel) and model.accepted > 20  # the default learner
     system.stop()
     log = read_log(system.log_path)
     assert np.ptp(log["theta_phi_w"][:-1]) > 0  # the parameters move while it learns
-    saved = LearnedLaneModel.load(system.out / "env_model.npz")
+    saved = load_environment_model(system.out / "env_model.npz")
     np.testing.assert_array_equal(saved.theta, model.theta)
     again = make_system(env_model=system.out / "env_model.npz")
     np.testing.assert_array_equal(again.controller.environment_model.theta, model.theta)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fepilot.cli import main
@@ -30,7 +31,11 @@ def test_directory_option_then_environment_then_duckietown_default() -> None:
 
 def test_test_data_is_the_simulators_camera() -> None:
     cal, files = load_calibration(DATA, "testbot")
-    assert cal == CameraCalibration.default()
+    ref = CameraCalibration.default()
+    assert (cal.width, cal.height) == (ref.width, ref.height)
+    for name in ("camera_matrix", "distortion", "homography"):  # to rounding (the machine's BLAS)
+        np.testing.assert_allclose(getattr(cal, name), getattr(ref, name), rtol=1e-12,
+                                   atol=1e-15)
     assert files.intrinsic.name == files.extrinsic.name == "default.yaml" and files.uses_default
 
 

@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         sensing_noise=None if args.sensing_noise is None else tuple(args.sensing_noise),
         wheel_noise=args.wheel_noise, ideal=args.ideal,
         clockwise=args.clockwise, figures=args.figures, progress=not args.quiet,
-        mcap=args.mcap, learn=args.learn,
+        mcap=args.mcap, learn=args.learn, estimator=args.estimator,
         env_model=None if args.env_model is None else str(args.env_model), vehicle=vehicle,
         realtime=args.realtime if args.foxglove is None or args.realtime is not None else 1.0,
     )
@@ -224,7 +224,7 @@ def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:
         duration=60.0 if args.duration is None else args.duration,
         explore=AdaptSpec.explore if args.explore is None else args.explore,
         vehicle=dataclasses.replace(MISMATCH, **vehicle),
-        preset=args.preset or "full_lap",
+        preset=args.preset or "full_lap", estimator=args.estimator,
     )
     report = run_adaptation(spec, args.out or "runs/adapt", figures=args.figures != "none",
                             progress=not args.quiet)

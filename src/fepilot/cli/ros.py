@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_preset(args.preset, **{**learning_overrides(args), **operator_overrides(args),
                                          **parse_overrides(args.set)})
     controller = Controller(params, seed=args.seed, environment_model=environment_model(
-        params.dt, args.learn, args.env_model))
+        params.dt, args.learn, args.env_model, args.estimator))
     options = NodeOptions(link_host=args.link_host, link_port=args.link_port,
                           link_token=args.link_token, mcap_path=args.mcap, out_dir=args.out,
                           seed=args.seed, duration_s=args.duration,

@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         overrides["sampler"] = args.sampler
     params = load_preset(args.preset, **overrides)
     controller = Controller(params, seed=args.seed, environment_model=environment_model(
-        params.dt, args.learn, args.env_model))
+        params.dt, args.learn, args.env_model, args.estimator))
     system = LiveSystem(config, controller=controller)
     console = None
     stop_signal: list[str] = []

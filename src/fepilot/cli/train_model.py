@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fepilot.rover.env_model import ESTIMATORS
 from fepilot.rover.train import TrainingSpec, synthetic_transitions, train_model
 
 
@@ -34,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
                    "report (default 0.3)")
     p.add_argument("--seed", type=int, default=TrainingSpec.seed)
     p.add_argument("--samples", type=int, default=TrainingSpec.n_samples)
+    p.add_argument("--estimator", choices=ESTIMATORS, default="filter",
+                   help="with --from: the joint filter of the latent pose and the gains "
+                   "(filter, the default) or the regression of the measured increments")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -64,7 +68,8 @@ def _from_logs(args: argparse.Namespace) -> int:
     tr = read_transitions(args.logs, history=LearnedLaneModelConfig().history)
     print(f"{len(tr)} transitions from {len(args.logs)} log(s), control period {tr.dt:.3f} s")
     with tqdm(total=len(tr), desc="learning", unit="step", disable=args.quiet) as bar:
-        report = fit_environment_model(tr, LearnedLaneModelConfig(dt=round(tr.dt, 6)),
+        cfg = LearnedLaneModelConfig(dt=round(tr.dt, 6), estimator=args.estimator)
+        report = fit_environment_model(tr, cfg,
                                        holdout=args.holdout,
                                        progress=lambda k: bar.update(k - bar.n))
     report.model.save(args.out)

@@ -56,8 +56,10 @@ from fepilot.recording.sinks import RecordSink
 from fepilot.rover.controller import Controller, RoverPolicy
 from fepilot.rover.env_model import (
     EnvContext,
-    LearnedLaneModel,
+    LearnableLaneModel,
     LearnedLaneModelConfig,
+    load_environment_model,
+    make_environment_model,
     nominal_theta_dict,
 )
 from fepilot.rover.gap import Obstacle
@@ -85,18 +87,19 @@ STEP_COLUMNS: tuple[str, ...] = ("pose_age_s", "known", "reason", "pred_d", "pre
 _ZERO_REASONS = ("no_pose", "stale_pose", "unknown_pose", "stale_range")
 
 
-def environment_model(dt: float, learn: str = "off",
-                      path: str | Path | None = None) -> LearnedLaneModel | None:
-    """The environment model a run starts from: the posterior saved at ``path``, a fresh
-    learnable model (``learn = "online"``), or None (the fixed unicycle of the paper)."""
+def environment_model(dt: float, learn: str = "off", path: str | Path | None = None,
+                      estimator: str = "filter") -> LearnableLaneModel | None:
+    """The environment model a run starts from: the posterior saved at ``path`` (of whichever
+    learner wrote it), a fresh learnable model of ``estimator`` (``learn = "online"``; "filter"
+    or "regression", docs/learning.md), or None (the fixed unicycle of the paper)."""
     if path is not None and str(path) != "":
-        model = LearnedLaneModel.load(path)
+        model = load_environment_model(path)
         if abs(model.config.dt - dt) > 1e-12:
             raise ValueError(f"environment model {path} was learned at dt = {model.config.dt} s, "
                              f"the controller runs at dt = {dt} s")
         return model
     if learn == "online":
-        return LearnedLaneModel(LearnedLaneModelConfig(dt=dt))
+        return make_environment_model(LearnedLaneModelConfig(dt=dt, estimator=estimator))
     return None
 
 
@@ -322,10 +325,10 @@ class DriveLoop:
         self.gestures_unknown = 0
         self.updates_rejected = 0
         self.learner = (model if self.config.learn == "online"
-                        and isinstance(model, LearnedLaneModel) else None)
+                        and isinstance(model, LearnableLaneModel) else None)
         if self.config.learn == "online" and self.learner is None:
             raise ValueError("learn = 'online' needs a learnable environment model "
-                             "(Controller(..., environment_model=LearnedLaneModel(...)))")
+                             "(Controller(..., environment_model=make_environment_model(...)))")
         p = controller.params
         if ((p.trust == "learned" or getattr(self.preferences, "shared", False)
              or isinstance(self.preferences, ScheduledTeam))

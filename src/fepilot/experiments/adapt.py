@@ -36,7 +36,7 @@ from fepilot.experiments.metrics import compute_metrics
 from fepilot.experiments.runner import REALISTIC_SENSING, RunResult, Testbed, run_experiment
 from fepilot.human.scripted import load_scenario
 from fepilot.rover.controller import Controller
-from fepilot.rover.env_model import GAINS, LearnedLaneModel
+from fepilot.rover.env_model import ESTIMATORS, GAINS, LearnableLaneModel
 from fepilot.rover.params import load_preset
 from fepilot.sim.vehicle import VehicleConfig
 
@@ -83,6 +83,9 @@ class AdaptSpec:
         The simulated robot (default ``MISMATCH``).
     preset, schedule : str
         The controller preset and the operator's scenario (the paper's lap).
+    estimator : str
+        How the learned variants learn p(x'|x,u): "filter" (the joint filter of the latent pose
+        and the gains) or "regression" (docs/learning.md).
     """
 
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -91,6 +94,7 @@ class AdaptSpec:
     vehicle: VehicleConfig = MISMATCH
     preset: str = "full_lap"
     schedule: str = "lap"
+    estimator: str = "filter"
 
     def __post_init__(self) -> None:
         if not self.seeds:
@@ -99,6 +103,9 @@ class AdaptSpec:
             raise ValueError(f"AdaptSpec.duration must be positive, got {self.duration!r}")
         if not (math.isfinite(self.explore) and self.explore > 0):
             raise ValueError(f"AdaptSpec.explore must be > 0, got {self.explore!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"AdaptSpec.estimator must be one of {ESTIMATORS}, "
+                             f"got {self.estimator!r}")
 
 
 @dataclass
@@ -187,18 +194,20 @@ def run_adaptation(spec: AdaptSpec, out: str | Path, *, figures: bool = True,
                 if variant == "explore":
                     params = params.replace(explore=spec.explore)
                 learn = "off" if variant == "fixed" else "online"
-                ctrl = Controller(params, environment_model=environment_model(params.dt, learn))
+                ctrl = Controller(params, environment_model=environment_model(
+                    params.dt, learn, estimator=spec.estimator))
                 result = run_experiment(ctrl, schedule, kind="lap", duration=spec.duration,
                                         seed=seed, testbed=tb, learn=learn, progress=tick,
                                         policy_steps=snaps)
                 runs[variant].append(result)
                 done += K
-                if isinstance(ctrl.environment_model, LearnedLaneModel):
+                if isinstance(ctrl.environment_model, LearnableLaneModel):
                     ctrl.environment_model.save(out / f"env_model_{variant}_seed{seed}.npz")
     per_run = {v: [run_metrics(r, truth) for r in rs] for v, rs in runs.items()}
     metrics: dict[str, Any] = {
         "experiment": "adapt", "seeds": list(spec.seeds), "duration_s": K * base.dt,
-        "explore": spec.explore, "vehicle": _vehicle_dict(spec.vehicle), "true_gains": truth,
+        "explore": spec.explore, "estimator": spec.estimator,
+        "vehicle": _vehicle_dict(spec.vehicle), "true_gains": truth,
         "variants": {v: {"runs": rows, "summary": _summary(rows)} for v, rows in per_run.items()},
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")

@@ -18,6 +18,7 @@ from fepilot.experiments.runner import run_experiment as _run
 from fepilot.experiments.sensors import make_sensor
 from fepilot.human.scripted import Schedule, load_scenario
 from fepilot.rover.controller import Controller
+from fepilot.rover.env_model import ESTIMATORS
 from fepilot.rover.params import load_preset
 from fepilot.sim.vehicle import SensingNoise, VehicleConfig
 
@@ -50,6 +51,7 @@ class CampaignSpec:
     env_model: str | None = None
     vehicle: dict[str, float] = field(default_factory=dict)
     realtime: float | None = None
+    estimator: str = "filter"
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -60,6 +62,8 @@ class CampaignSpec:
             raise ValueError(f"--duration must be positive, got {self.duration}")
         if self.learn not in LEARN_MODES:
             raise ValueError(f"--learn must be one of {LEARN_MODES}, got {self.learn!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"--estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         if self.realtime is not None and not (math.isfinite(self.realtime)
                                               and self.realtime > 0):
             raise ValueError(f"--realtime must be a positive factor, got {self.realtime}")
@@ -128,7 +132,7 @@ def run_campaign(spec: CampaignSpec, stream: FoxgloveLive | None = None) -> Camp
         sensor = make_sensor(spec.perception, noise=testbed.sensing, params=params)
         # every run starts from the same environment model (the prior or the loaded posterior)
         controller = Controller(params, environment_model=environment_model(
-            params.dt, spec.learn, spec.env_model))
+            params.dt, spec.learn, spec.env_model, spec.estimator))
         if stream is not None:
             stream.new_run()
             stream.log(time.time(), f"run {i + 1} of {spec.runs}: {spec.kind}, seed {seed}")

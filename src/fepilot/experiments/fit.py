@@ -19,7 +19,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fepilot.recording.transitions import Transitions
-from fepilot.rover.env_model import EnvContext, LearnedLaneModel, LearnedLaneModelConfig
+from fepilot.rover.env_model import (
+    EnvContext,
+    LearnableLaneModel,
+    LearnedLaneModelConfig,
+    make_environment_model,
+)
 from fepilot.rover.kinematics import unicycle_lane_step
 from fepilot.rover.model import LinearStateModel
 from fepilot.rover.train import fit_linear
@@ -33,7 +38,7 @@ class FitReport:
 
     Attributes
     ----------
-    model : LearnedLaneModel
+    model : LearnableLaneModel
         The posterior after every transition.
     n_train, n_test : int
         Transitions learned before the held-out ones, and held-out ones.
@@ -44,7 +49,7 @@ class FitReport:
         Transitions the model refused (outliers, invalid values).
     """
 
-    model: LearnedLaneModel
+    model: LearnableLaneModel
     n_train: int
     n_test: int
     rms_nominal: NDArray[np.float64]
@@ -89,7 +94,7 @@ def fit_environment_model(
     cfg = config or LearnedLaneModelConfig(dt=tr.dt)
     if math.isfinite(tr.dt) and abs(tr.dt - cfg.dt) > 0.01 * cfg.dt:
         raise ValueError(f"the logs' control period is {tr.dt:.3f} s, the model's {cfg.dt} s")
-    model = LearnedLaneModel(cfg)
+    model = make_environment_model(cfg)
     T = len(tr)
     n_train = T - math.floor(holdout * T)
     err_nom, err_learn = [], []

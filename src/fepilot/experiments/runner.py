@@ -25,7 +25,7 @@ from fepilot.drive.simulated import SimulatedRobot
 from fepilot.experiments.sensors import LaneSensor, make_sensor
 from fepilot.human.scripted import Schedule
 from fepilot.rover.controller import Controller, RoverPolicy
-from fepilot.rover.env_model import LearnedLaneModel
+from fepilot.rover.env_model import LearnableLaneModel
 from fepilot.rover.preferences import Preference
 from fepilot.sim.track import Track, TrackGeometry
 from fepilot.sim.vehicle import SensingNoise, Vehicle, VehicleConfig
@@ -249,7 +249,7 @@ def run_experiment(
                      *(s.pred or nan2)))
         poses.append(pose)
         prefs.append(s.preference.value)
-        if isinstance(model := controller.environment_model, LearnedLaneModel) and learning:
+        if isinstance(model := controller.environment_model, LearnableLaneModel) and learning:
             thetas.append({**loop.theta(), **{f"gain_{n}": g for n, g in model.gains().items()},
                            **{f"gain_std_{n}": g for n, g in model.gain_std().items()}})
         if team:

@@ -68,7 +68,7 @@ from fepilot.recording.foxglove import FoxgloveLive
 from fepilot.recording.mcap import TOPICS, McapLog
 from fepilot.recording.sinks import fan_out
 from fepilot.rover.controller import Controller
-from fepilot.rover.env_model import LearnedLaneModel
+from fepilot.rover.env_model import LearnableLaneModel
 from fepilot.rover.params import load_preset
 from fepilot.rover.preferences import Preference
 from fepilot.sim.fleet import overlapping
@@ -575,7 +575,7 @@ class LiveSystem:
             self.foxglove.close()
         model = self.controller.environment_model
         if self.out is not None and self.config.learn == "online" and isinstance(
-                model, LearnedLaneModel):  # the posterior, for the next run
+                model, LearnableLaneModel):  # the posterior, for the next run
             model.save(self.out / "env_model.npz")
         self.write_metrics()
 

@@ -34,7 +34,7 @@ from fepilot.rover.continuous import (
     pick_action,
 )
 from fepilot.rover.cost import LaneCost
-from fepilot.rover.env_model import EnvContext, LearnedLaneModel
+from fepilot.rover.env_model import EnvContext, LearnableLaneModel
 from fepilot.rover.gap import GapCost, Obstacle
 from fepilot.rover.grid import DiffDriveLimits, action_grid
 from fepilot.rover.kinematics import UnicycleLaneModel
@@ -177,9 +177,9 @@ class Controller:
         to the progress reward -gamma_progress min(v, v_ref) / v_ref (zero by default).
     seed : int, optional
         Seed of the generator used by ``sampler="random"`` when ``act`` gets no ``rng``.
-    environment_model : UnicycleLaneModel or LearnedLaneModel, optional
+    environment_model : UnicycleLaneModel or LearnableLaneModel, optional
         p(x'|x,u). Default: the exact unicycle with isotropic ``sigma_p`` (the paper). A
-        :class:`~fepilot.rover.env_model.LearnedLaneModel` brings its predictive mean and full
+        :class:`~fepilot.rover.env_model.LearnableLaneModel` brings its predictive mean and full
         covariance, and the exploration term ``-explore * IG`` (docs/learning.md); the policy
         then also depends on the context (previous command, road curvature) passed to
         :meth:`act` and :meth:`policy`.
@@ -191,7 +191,7 @@ class Controller:
         model: LinearStateModel | None = None,
         action_cost: ActionCost | None = None,
         seed: int | None = None,
-        environment_model: UnicycleLaneModel | LearnedLaneModel | None = None,
+        environment_model: UnicycleLaneModel | LearnableLaneModel | None = None,
     ) -> None:
         self.params = params
         p = params
@@ -204,11 +204,11 @@ class Controller:
         self.actions: FloatArray = action_grid(
             p.v_max, p.omega_max, p.M_v, p.M_omega, p.grid_endpoint, limits
         )
-        self.environment_model: UnicycleLaneModel | LearnedLaneModel = (
+        self.environment_model: UnicycleLaneModel | LearnableLaneModel = (
             environment_model if environment_model is not None
             else UnicycleLaneModel(p.dt, p.sigma_p, curvature=p.preview))
         #: Whether p(x'|x,u) is learnable (a predictive covariance, a context).
-        self.learnable = isinstance(self.environment_model, LearnedLaneModel)
+        self.learnable = isinstance(self.environment_model, LearnableLaneModel)
         if self.learnable and p.sampler == "langevin":
             raise ValueError("sampler = 'langevin' works with the fixed unicycle model only; "
                              "use 'argmax' or 'random' with a learned environment model")
@@ -219,7 +219,7 @@ class Controller:
             model if model is not None else LinearStateModel.load(p.model or None, p.dt, p.sigma_q)
         )
         if p.horizon > 1 and (p.sampler == "langevin" or isinstance(environment_model,
-                                                                    LearnedLaneModel)):
+                                                                    LearnableLaneModel)):
             raise ValueError("horizon > 1 works with the fixed environment model and the grid "
                              "samplers (argmax, random)")
         if p.preview and p.sampler == "langevin":
@@ -289,7 +289,7 @@ class Controller:
         p = self.params
         env = self.environment_model
         mu_q = self.generative_model.mean(x, self.actions)  # mu_q: learned regression
-        if not isinstance(env, LearnedLaneModel):
+        if not isinstance(env, LearnableLaneModel):
             mu_p = env.mean(x, self.actions, context)  # mu_p: exact unicycle (road curvature)
             terms = combined_loss(  # l~ = KL(p || q) + E_p[c] + c_u (Eq. twisted_cost)
                 mu_p, p.sigma_p, mu_q, p.sigma_q, self.cost, self.action_cost_values,
@@ -422,13 +422,13 @@ class Controller:
         if p.safety == "soft":
             return np.broadcast_to(log_q_u, (N, self.M)), np.zeros(N, dtype=bool)
         env = self.environment_model
-        if isinstance(env, LearnedLaneModel) and p.cbf_epsilon > 0:
+        if isinstance(env, LearnableLaneModel) and p.cbf_epsilon > 0:
             mu, cov = env.predict(xs, self.actions, context, held=True)
             var_d = cov[..., 0, 0]
         else:  # the mean of p (held, for a learned model), as the policy's mu_p
             if mu_p is None:
                 mu_p = (env.mean(xs, self.actions, context, held=True)
-                        if isinstance(env, LearnedLaneModel)
+                        if isinstance(env, LearnableLaneModel)
                         else env.mean(xs, self.actions, context))
             mu, var_d = mu_p, np.full((N, self.M), p.cbf_sigma_d**2)
         d_next = mu[..., 0]  # (N, M)
@@ -586,5 +586,5 @@ class Controller:
         xs = np.asarray(x, dtype=np.float64)
         env = self.environment_model
         x_next = (env.mean(xs, u[None, :], context, held=True)
-                  if isinstance(env, LearnedLaneModel) else env.mean(xs, u[None, :], context))
+                  if isinstance(env, LearnableLaneModel) else env.mean(xs, u[None, :], context))
         return bool(self.cost.barrier_active(x_next)[0])

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -30,8 +30,10 @@ from fepilot.rover.model import write_npz_deterministic
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FEATURES", "FILE_VERSION", "GAINS", "ROWS", "EnvContext", "LearnedLaneModel",
-           "LearnedLaneModelConfig", "nominal_theta", "nominal_theta_dict"]
+__all__ = ["ESTIMATORS", "FEATURES", "FILE_VERSION", "GAINS", "ROWS", "EnvContext",
+           "LearnableLaneModel", "LearnedLaneModel", "LearnedLaneModelConfig",
+           "load_environment_model", "make_environment_model", "nominal_theta",
+           "nominal_theta_dict"]
 
 #: The feature order of phi(x, u_bar, ctx) (docs/learning.md, "Features").
 FEATURES: tuple[str, ...] = ("S", "w", "s", "k")
@@ -44,6 +46,8 @@ GAINS: dict[str, tuple[str, str]] = {
     "trim_rate": ("phi", "s"),  # rad/m
     "curvature_coupling": ("phi", "k"),  # dimensionless, physically -speed_gain
 }
+#: The learners of p(x'|x,u) (``LearnedLaneModelConfig.estimator``).
+ESTIMATORS: tuple[str, ...] = ("filter", "regression")
 #: Version of the .npz layout written by ``save``.
 FILE_VERSION = 2
 _D, _F = len(ROWS), len(FEATURES)
@@ -81,6 +85,13 @@ def _scalar(a: NDArray[Any], name: str) -> float:
 def _wrap(a: FloatArray) -> FloatArray:
     """Angle to (-pi, pi]."""
     return np.asarray(np.pi - np.mod(np.pi - a, 2.0 * np.pi), dtype=np.float64)
+
+
+def normalized_log(log_w: FloatArray) -> FloatArray:
+    """log w - log sum exp(log w): log weights normalized to probabilities (log-sum-exp)."""
+    top = float(np.max(log_w))
+    return np.asarray(log_w - (top + math.log(float(np.sum(np.exp(log_w - top))))),
+                      dtype=np.float64)
 
 
 def _floats(name: str, value: Any) -> tuple[float, ...]:
@@ -123,6 +134,17 @@ class LearnedLaneModelConfig:
     # E: the actuation models' evidence is scored on E-increment predictions from the bank as
     # it was E increments ago (docs, "The evidence window"); 1 scores every increment.
     evidence_window: int = 1
+    # Which learner ``make_environment_model`` builds: "filter", the joint filter of the latent
+    # pose and the gains (docs, "The joint filter"), or "regression", the conjugate regression
+    # of the measured increments (``LearnedLaneModel``).
+    estimator: str = "filter"
+    # The joint filter's noise (docs, "The joint filter"): the one-step residual variance,
+    # a running mean with this memory and ``noise_weight`` pseudo-observations of sigma_d^2,
+    # sigma_phi^2, is split into process and measurement noise by each hypothesis rho (the
+    # measurement noise's share); the hypotheses are weighed by their evidence.
+    noise_weight: float = 20.0
+    noise_forget: float = 0.98
+    noise_splits: tuple[float, ...] = (0.3, 0.6, 0.85, 0.95, 0.99)
 
     def __post_init__(self) -> None:
         for name in ("dt", "prior_std", "sigma_d", "sigma_phi"):
@@ -147,6 +169,17 @@ class LearnedLaneModelConfig:
                              f"got {self.evidence_window!r}")
         if int(self.history) != self.history or self.history < 1:
             raise ValueError(f"history must be an integer >= 1, got {self.history!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        if not (math.isfinite(self.noise_weight) and self.noise_weight > 0):
+            raise ValueError(f"noise_weight must be > 0, got {self.noise_weight!r}")
+        if not 0.0 < self.noise_forget <= 1.0:
+            raise ValueError(f"noise_forget must be in (0, 1], got {self.noise_forget!r}")
+        splits = tuple(float(r) for r in self.noise_splits)
+        if not splits or len(set(splits)) < len(splits) or not all(0 < r < 1 for r in splits):
+            raise ValueError(f"noise_splits must be distinct numbers in (0, 1), "
+                             f"got {self.noise_splits!r}")
+        object.__setattr__(self, "noise_splits", splits)
         object.__setattr__(self, "delays", _floats("delays", self.delays))
         object.__setattr__(self, "lags", _floats("lags", self.lags))
 
@@ -169,55 +202,49 @@ class LearnedLaneModelConfig:
         return delay.reshape(-1), lag.reshape(-1)
 
 
-class LearnedLaneModel:
-    """p(x'|x,u): the mixture over a bank of actuation models, learned online (docs/learning.md).
+class LearnableLaneModel:
+    """What every learnable p(x'|x,u) of a bank of actuation models shares (docs/learning.md).
 
-    Parameters
-    ----------
-    config : LearnedLaneModelConfig, optional
-    prior : MNIWPosterior, optional
-        The prior of every model; overrides ``config.prior()`` (``load`` uses the file's);
-        must be (2, 4).
+    The bank is the grid ``config.delays`` x ``config.lags``; each model b filters the command
+    sequence into the period's mean command (Eq. taps) and has its own belief about the gains;
+    ``log_w`` are the models' normalized log posterior probabilities. Subclasses provide the
+    belief: :class:`LearnedLaneModel` (conjugate regression of the measured increments) and
+    :class:`fepilot.rover.env_filter.FilteredLaneModel` (the joint filter of the latent pose).
 
     Attributes
     ----------
-    bank : MNIWBank
-        The B posteriors, (B, 2, 4) etc.
-    log_w : array (B,)
-        Log posterior probabilities of the models (normalized).
-    prior : MNIWPosterior
+    config : LearnedLaneModelConfig
     delays, lags : arrays (B,)
         Each model's (delta, tau), s.
     taps : array (B, H + 1)
         Each model's actuation filter c_j(delta_b, tau_b).
     dt : float
         Control period, s.
-    sigma : float
-        sqrt of the mean diagonal of the mixture's E[Sigma] (the scalar of the isotropic
-        protocol).
-    accepted, rejected : int
-        Observations accepted / refused (gated or ``RejectedUpdate``) since construction.
-    last_rejection : str or None
-        Why the last observation was refused (None after an accepted one).
+    log_w : array (B,)
     """
 
-    def __init__(
-        self, config: LearnedLaneModelConfig | None = None, prior: MNIWPosterior | None = None
-    ) -> None:
+    sigma: float
+    accepted: int
+    rejected: int
+    skipped: int
+    last_rejection: str | None
+
+    def __init__(self, config: LearnedLaneModelConfig | None = None) -> None:
         self.config = config or LearnedLaneModelConfig()
-        self.prior = self.config.prior() if prior is None else prior
-        if self.prior.M.shape != (_D, _F):
-            raise ValueError(f"prior must be ({_D}, {_F}), got {self.prior.M.shape}")
         self.dt = float(self.config.dt)
         self.history = int(self.config.history)
         self.delays, self.lags = self.config.grid()
         self.taps = actuation_taps(self.delays, self.lags, self.dt, self.history)  # (Eq. taps)
-        self.reset()
 
     @property
     def B(self) -> int:
         """Number of actuation models in the bank."""
         return int(self.delays.shape[0])
+
+    @property
+    def log_w(self) -> FloatArray:
+        """Normalized log posterior probabilities of the B actuation models, (B,)."""
+        raise NotImplementedError
 
     @property
     def weights(self) -> FloatArray:
@@ -235,23 +262,30 @@ class LearnedLaneModel:
         return np.asarray(ref + np.tensordot(self.weights, a - ref, axes=(0, 0)),
                           dtype=np.float64)
 
-    def _sigma(self) -> float:
-        S = self._average(self.bank.expected_sigma())
-        return float(np.sqrt(np.mean(np.diag(S))))
+    def _gate(self, m2: FloatArray) -> None:
+        """Raise RejectedUpdate if the weight-averaged Mahalanobis^2 exceeds the gate (docs,
+        "Gating"), unless ``gate_patience`` observations in a row were gated."""
+        gate = self.config.gate
+        if gate is None or not math.isfinite(gate):
+            return
+        m2_bar = float(self.weights @ m2)
+        if m2_bar <= gate:
+            self._gated_run = 0
+        elif self._gated_run < self.config.gate_patience:
+            self._gated_run += 1
+            raise RejectedUpdate(f"gated: Mahalanobis^2 {m2_bar:.3g} > gate {gate:g} "
+                                 f"({self._gated_run} in a row)")
 
-    def reset(self) -> None:
-        """Back to the prior (every model, uniform weights); the counters restart."""
-        self.bank: MNIWBank = MNIWBank.repeat(self.prior, self.B)
-        self.log_w: FloatArray = np.full(self.B, -math.log(self.B))  # uniform prior
-        self.accepted = 0
-        self.rejected = 0
-        self.skipped = 0  # transitions outside the linear region (config.min_speed)
-        self._window: tuple[FloatArray, FloatArray, FloatArray, int] | None = None
-        self.pending = 0  # transitions waiting in the current window
-        self._evidence: tuple[MNIWBank, FloatArray, FloatArray, FloatArray, int] | None = None
-        self.last_rejection: str | None = None
-        self._gated_run = 0
-        self.sigma = self._sigma()
+    def _driving(self, u: FloatArray, ctx: EnvContext | None) -> bool:
+        """Whether the transition is in the operating region (docs, "The operating region");
+        if not, it is counted in ``skipped`` and ``last_rejection`` says why."""
+        v_prev = (ctx or EnvContext()).u_prev[0]
+        if u[0] >= self.config.min_speed and v_prev >= self.config.min_speed:
+            return True
+        self.skipped += 1  # crawling or turning in place: the deadband, not the model
+        self.last_rejection = (f"not driving: v = {u[0]:.3g}, previous {v_prev:.3g} m/s "
+                               f"< min_speed {self.config.min_speed:g}")
+        return False
 
     def mean_command(self, u: ArrayLike, ctx: EnvContext | None = None,
                      held: bool = False) -> FloatArray:
@@ -277,6 +311,194 @@ class LearnedLaneModel:
             return np.broadcast_to(u, (self.B, *u.shape))
         past = self.taps[:, 1:] @ (ctx or EnvContext()).history(self.history)  # (B, 2)
         return np.asarray(self.taps[:, :1, None] * u[None] + past[:, None, :], dtype=np.float64)
+
+    @staticmethod
+    def _states(x: ArrayLike) -> FloatArray:
+        xs = np.asarray(x, dtype=np.float64)
+        if xs.shape[-1:] != (2,) or xs.ndim > 2:
+            raise ValueError(f"x must be (N, 2) or (2,), got {xs.shape}")
+        return xs.reshape(-1, 2)
+
+    @staticmethod
+    def _check_transition(x: ArrayLike, u: ArrayLike,
+                          x_next: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        x, u, x_next = (np.asarray(a, dtype=np.float64) for a in (x, u, x_next))
+        if x.shape != (2,) or u.shape != (2,) or x_next.shape != (2,):
+            raise ValueError(f"x, u, x_next must be (2,), got {x.shape}, {u.shape}, {x_next.shape}")
+        return x, u, x_next
+
+    def _mixture(self, x: FloatArray, u: ArrayLike, ctx: EnvContext | None,
+                 held: bool, cov: bool) -> tuple[FloatArray, FloatArray | None]:
+        """Mixture mean of x' - x (N, M, 2) and, if ``cov``, covariance (N, M, 2, 2)."""
+        raise NotImplementedError
+
+    def _spread(self, delta_b: FloatArray, cov: bool,
+                w: FloatArray | None = None) -> tuple[FloatArray, FloatArray | None]:
+        """The mixture mean sum_b w_b mu_b (K, D) of the models' means ``delta_b`` (B, K, D),
+        and, if ``cov``, the spread between them sum_b w_b (mu_b - mu)(mu_b - mu)^T (K, D, D)
+        (Eq. mixture); ``w`` defaults to ``weights``. The mean is computed as mu_ref + sum_b
+        w_b (mu_b - mu_ref), ref the MAP model: exact when every model agrees."""
+        w = self.weights if w is None else w
+        ref = int(np.argmax(w))
+        B, K, D = delta_b.shape
+        dev = delta_b - delta_b[ref]
+        delta = delta_b[ref] + (w @ dev.reshape(B, -1)).reshape(K, D)
+        if not cov:
+            return delta, None
+        dev = dev - (delta - delta_b[ref])  # mu_b - mu, (B, K, D)
+        out = np.empty((K, D, D))
+        for i in range(D):  # D = 2: three products, each a (B,) @ (B, K) contraction
+            for j in range(i, D):
+                out[:, i, j] = w @ (dev[..., i] * dev[..., j])
+                out[:, j, i] = out[:, i, j]
+        return delta, out
+
+    def mean(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None,
+             held: bool = False) -> FloatArray:
+        """mu_p: the mixture's predicted next pose, (N, M, 2) or (M, 2).
+
+        ``held``: the action held through the actuation filter (u_bar = u for every model),
+        the steady effect the policy chooses between (docs, "The mixture prediction").
+        """
+        x = np.asarray(x, dtype=np.float64)
+        delta, _ = self._mixture(x, u, ctx, held, cov=False)
+        out = x.reshape(-1, 1, 2) + delta
+        return np.asarray(out[0] if x.ndim == 1 else out, dtype=np.float64)
+
+    def predict(
+        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None, held: bool = False
+    ) -> tuple[FloatArray, FloatArray]:
+        """Moment-matched mixture predictive: mean (N, M, 2) and covariance (N, M, 2, 2).
+
+        mean = x + sum_b w_b mu_b, cov = sum_b w_b (C_b + (mu_b - mu)(mu_b - mu)^T), with
+        (mu_b, C_b) each model's predictive moments (Eq. mixture). For a single state (2,):
+        (M, 2) and (M, 2, 2). ``held`` as in :meth:`mean` (what the policy uses).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        delta, cov = self._mixture(x, u, ctx, held, cov=True)
+        assert cov is not None
+        mean = x.reshape(-1, 1, 2) + delta
+        if x.ndim == 1:
+            return np.asarray(mean[0], dtype=np.float64), cov[0]
+        return np.asarray(mean, dtype=np.float64), cov
+
+    def info_gain(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None) -> FloatArray:
+        """Expected information about the gains of the next observation, nats, (N, M)."""
+        raise NotImplementedError
+
+    def observe(
+        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None, x_next: ArrayLike
+    ) -> bool:
+        """Learn from one transition x -(u)-> x_next, each (2,); True if accepted."""
+        raise NotImplementedError
+
+    def _theta_stack(self) -> tuple[FloatArray, FloatArray]:
+        """Each model's posterior mean and variance of Theta, each (B, 2, 4)."""
+        raise NotImplementedError
+
+    @property
+    def theta(self) -> FloatArray:
+        """The mixture mean of Theta (2, 4) in the layout of ``ROWS`` x ``FEATURES``."""
+        return self._average(self._theta_stack()[0])
+
+    def theta_dict(self) -> dict[str, float]:
+        """{"theta_d_S": ..., "theta_phi_k": ..., "theta_delay": s, "theta_lag": s}, means."""
+        w = self.weights
+        return _theta_dict(self.theta, float(w @ self.delays), float(w @ self.lags))
+
+    def gains(self) -> dict[str, float]:
+        """The physical gains of ``GAINS``: mixture means of single coefficients."""
+        theta = self.theta
+        return {name: float(theta[i, j]) for name, (i, j) in _GAIN_INDEX.items()}
+
+    def gain_std(self) -> dict[str, float]:
+        """Mixture std of each gain: sqrt(sum_b w_b (Var_b + (m_b - m)^2)), within + between."""
+        M, var = self._theta_stack()
+        total = self._average(var + (M - self._average(M)) ** 2)  # (D, F)
+        return {name: float(np.sqrt(total[i, j])) for name, (i, j) in _GAIN_INDEX.items()}
+
+    def actuation(self) -> dict[str, Any]:
+        """The actuation posterior: MAP and mean (and std) of delay and lag, s, and the weights.
+
+        Keys: delay_map, lag_map, weight_map, delay_mean, lag_mean, delay_std, lag_std
+        (floats) and weights, delays, lags (arrays (B,)).
+        """
+        w, b = self.weights, self.map_index
+        mean_d, mean_l = float(w @ self.delays), float(w @ self.lags)
+        return {
+            "delay_map": float(self.delays[b]), "lag_map": float(self.lags[b]),
+            "weight_map": float(w[b]), "delay_mean": mean_d, "lag_mean": mean_l,
+            "delay_std": math.sqrt(max(float(w @ (self.delays - mean_d) ** 2), 0.0)),
+            "lag_std": math.sqrt(max(float(w @ (self.lags - mean_l) ** 2), 0.0)),
+            "weights": w, "delays": self.delays.copy(), "lags": self.lags.copy(),
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the posterior to an .npz, deterministically."""
+        raise NotImplementedError
+
+
+class LearnedLaneModel(LearnableLaneModel):
+    """p(x'|x,u) learned by conjugate regression of the measured increments (docs/learning.md).
+
+    Parameters
+    ----------
+    config : LearnedLaneModelConfig, optional
+    prior : MNIWPosterior, optional
+        The prior of every model; overrides ``config.prior()`` (``load`` uses the file's);
+        must be (2, 4).
+
+    Attributes
+    ----------
+    bank : MNIWBank
+        The B posteriors, (B, 2, 4) etc.
+    log_w : array (B,)
+        Log posterior probabilities of the models (normalized).
+    prior : MNIWPosterior
+    sigma : float
+        sqrt of the mean diagonal of the mixture's E[Sigma] (the scalar of the isotropic
+        protocol).
+    accepted, rejected : int
+        Observations accepted / refused (gated or ``RejectedUpdate``) since construction.
+    last_rejection : str or None
+        Why the last observation was refused (None after an accepted one).
+    """
+
+    def __init__(
+        self, config: LearnedLaneModelConfig | None = None, prior: MNIWPosterior | None = None
+    ) -> None:
+        super().__init__(config)
+        self.prior = self.config.prior() if prior is None else prior
+        if self.prior.M.shape != (_D, _F):
+            raise ValueError(f"prior must be ({_D}, {_F}), got {self.prior.M.shape}")
+        self.reset()
+
+    @property
+    def log_w(self) -> FloatArray:
+        """Normalized log posterior probabilities of the B actuation models, (B,)."""
+        return self._log_w
+
+    @log_w.setter
+    def log_w(self, value: FloatArray) -> None:
+        self._log_w = value
+
+    def _sigma(self) -> float:
+        S = self._average(self.bank.expected_sigma())
+        return float(np.sqrt(np.mean(np.diag(S))))
+
+    def reset(self) -> None:
+        """Back to the prior (every model, uniform weights); the counters restart."""
+        self.bank: MNIWBank = MNIWBank.repeat(self.prior, self.B)
+        self.log_w = np.full(self.B, -math.log(self.B))  # uniform prior
+        self.accepted = 0
+        self.rejected = 0
+        self.skipped = 0  # transitions outside the linear region (config.min_speed)
+        self._window: tuple[FloatArray, FloatArray, FloatArray, int] | None = None
+        self.pending = 0  # transitions waiting in the current window
+        self._evidence: tuple[MNIWBank, FloatArray, FloatArray, FloatArray, int] | None = None
+        self.last_rejection: str | None = None
+        self._gated_run = 0
+        self.sigma = self._sigma()
 
     def _phi(self, x: FloatArray, u: ArrayLike, ctx: EnvContext | None,
              held: bool) -> FloatArray:
@@ -322,13 +544,6 @@ class LearnedLaneModel:
                                                              np.shape(u)[0], _F))
         return out[:, 0] if np.ndim(x) == 1 else out
 
-    @staticmethod
-    def _states(x: ArrayLike) -> FloatArray:
-        xs = np.asarray(x, dtype=np.float64)
-        if xs.shape[-1:] != (2,) or xs.ndim > 2:
-            raise ValueError(f"x must be (N, 2) or (2,), got {xs.shape}")
-        return xs.reshape(-1, 2)
-
     def _mixture(self, x: FloatArray, u: ArrayLike, ctx: EnvContext | None,
                  held: bool, cov: bool) -> tuple[FloatArray, FloatArray | None]:
         """Mixture mean of y (N, M, D) and, if ``cov``, covariance (N, M, D, D) (Eq. mixture)."""
@@ -336,46 +551,14 @@ class LearnedLaneModel:
         _, N, M_, F = phi.shape
         K, B = N * M_, self.B
         flat = phi.reshape(-1, K, F)  # (B', K, F)
-        w, ref = self.weights, self.map_index
         delta_b = np.matmul(flat, np.swapaxes(self.bank.M, 1, 2))  # M_b phi_b, (B, K, D)
-        dev = delta_b - delta_b[ref]
-        delta = delta_b[ref] + (w @ dev.reshape(B, -1)).reshape(K, _D)  # exact if all agree
-        if not cov:
+        delta, spread = self._spread(delta_b, cov)
+        if spread is None:
             return delta.reshape(N, M_, _D), None
         c = 1.0 + np.sum(np.matmul(flat, self.bank.V) * flat, axis=-1)  # 1 + phi^T V_b phi
         S = self.bank.expected_sigma().reshape(B, _D * _D)  # E[Sigma_b]
-        out = ((w[:, None] * c).T @ S).reshape(K, _D, _D)  # sum_b w_b C_b
-        dev = dev - (delta - delta_b[ref])  # mu_b - mu, (B, K, D)
-        for i in range(_D):  # + sum_b w_b (mu_b - mu)(mu_b - mu)^T, the spread between models
-            for j in range(i, _D):
-                out[:, i, j] += w @ (dev[..., i] * dev[..., j])
-                out[:, j, i] = out[:, i, j]
+        out = ((self.weights[:, None] * c).T @ S).reshape(K, _D, _D) + spread  # sum_b w_b C_b
         return delta.reshape(N, M_, _D), out.reshape(N, M_, _D, _D)
-
-    def mean(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None,
-             held: bool = False) -> FloatArray:
-        """mu_p = x + sum_b w_b M_b phi_b, (N, M, 2) or (M, 2); ``held`` as in ``features``."""
-        x = np.asarray(x, dtype=np.float64)
-        delta, _ = self._mixture(x, u, ctx, held, cov=False)
-        out = x.reshape(-1, 1, 2) + delta
-        return np.asarray(out[0] if x.ndim == 1 else out, dtype=np.float64)
-
-    def predict(
-        self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None, held: bool = False
-    ) -> tuple[FloatArray, FloatArray]:
-        """Moment-matched mixture predictive: mean (N, M, 2) and covariance (N, M, 2, 2).
-
-        mean = x + sum_b w_b mu_b, cov = sum_b w_b (C_b + (mu_b - mu)(mu_b - mu)^T), with
-        (mu_b, C_b) each model's Student-t moments (Eq. mixture). For a single state (2,):
-        (M, 2) and (M, 2, 2). ``held`` as in :meth:`features` (what the policy uses).
-        """
-        x = np.asarray(x, dtype=np.float64)
-        delta, cov = self._mixture(x, u, ctx, held, cov=True)
-        assert cov is not None
-        mean = x.reshape(-1, 1, 2) + delta
-        if x.ndim == 1:
-            return np.asarray(mean[0], dtype=np.float64), cov[0]
-        return np.asarray(mean, dtype=np.float64), cov
 
     def info_gain(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None) -> FloatArray:
         """sum_b w_b IG_b(x, u), IG_b = I(x'; Theta_b | Sigma_b, b), nats, (N, M) or (M,).
@@ -403,15 +586,9 @@ class LearnedLaneModel:
         and turning in place are ruled by the motors' deadband, which the linear model is not
         (docs, "The operating region").
         """
-        x, u, x_next = (np.asarray(a, dtype=np.float64) for a in (x, u, x_next))
-        if x.shape != (2,) or u.shape != (2,) or x_next.shape != (2,):
-            raise ValueError(f"x, u, x_next must be (2,), got {x.shape}, {u.shape}, {x_next.shape}")
-        v_prev = (ctx or EnvContext()).u_prev[0]
-        if not (u[0] >= self.config.min_speed and v_prev >= self.config.min_speed):
-            self.skipped += 1  # crawling or turning in place: the deadband, not the model
+        x, u, x_next = self._check_transition(x, u, x_next)
+        if not self._driving(u, ctx):
             self._window = None
-            self.last_rejection = (f"not driving: v = {u[0]:.3g}, previous {v_prev:.3g} m/s "
-                                   f"< min_speed {self.config.min_speed:g}")
             return False
         with np.errstate(invalid="ignore"):  # non-finite input: rejected below
             phi = self.features(x, u[None, :], ctx)[:, 0]  # (B, F)
@@ -444,17 +621,7 @@ class LearnedLaneModel:
             log_p, m2 = self.bank.predictive_stats(phi, y)  # (Eq. evidence)
             if not np.all(np.isfinite(log_p)):
                 raise RejectedUpdate("non-finite predictive density")
-            gate = self.config.gate
-            if gate is not None and math.isfinite(gate):
-                m2_bar = float(self.weights @ m2)  # the weight-averaged Mahalanobis^2
-                if m2_bar <= gate:
-                    self._gated_run = 0
-                elif self._gated_run < self.config.gate_patience:
-                    self._gated_run += 1
-                    raise RejectedUpdate(
-                        f"gated: Mahalanobis^2 {m2_bar:.3g} > gate {gate:g} "
-                        f"({self._gated_run} in a row)"
-                    )
+            self._gate(m2)  # the weight-averaged Mahalanobis^2 (docs, "Gating")
             bank = self.bank.update(phi, y, forget=lam)
         except RejectedUpdate as exc:
             self.rejected += n
@@ -478,56 +645,21 @@ class LearnedLaneModel:
                 score, _ = bank0.predictive_stats(phi_e, y_e)
                 lam = lam**E
         if score is not None:
-            log_w = lam * self.log_w + score  # log w_b + log p_b(y) (Eq. evidence; forget_w)
-            top = float(np.max(log_w))
-            self.log_w = log_w - (top + math.log(float(np.sum(np.exp(log_w - top)))))
+            # log w_b <- lam log w_b + log p_b(y), normalized (Eq. evidence; forget_w)
+            self.log_w = normalized_log(lam * self.log_w + score)
         self.bank = bank
         self.accepted += n
         self.last_rejection = None
         self.sigma = self._sigma()
         return True
 
-    @property
-    def theta(self) -> FloatArray:
-        """The mixture mean of Theta, sum_b w_b M_b, (2, 4)."""
-        return self._average(self.bank.M)
+    def _theta_stack(self) -> tuple[FloatArray, FloatArray]:
+        return self.bank.M, self.bank.theta_var()
 
     @property
     def map_posterior(self) -> MNIWPosterior:
         """The posterior of the most probable actuation model."""
         return self.bank[self.map_index]
-
-    def theta_dict(self) -> dict[str, float]:
-        """{"theta_d_S": ..., "theta_phi_k": ..., "theta_delay": s, "theta_lag": s}, means."""
-        w = self.weights
-        return _theta_dict(self.theta, float(w @ self.delays), float(w @ self.lags))
-
-    def gains(self) -> dict[str, float]:
-        """The physical gains of ``GAINS``: mixture means of single coefficients."""
-        theta = self.theta
-        return {name: float(theta[i, j]) for name, (i, j) in _GAIN_INDEX.items()}
-
-    def gain_std(self) -> dict[str, float]:
-        """Mixture std of each gain: sqrt(sum_b w_b (Var_b + (m_b - m)^2)), within + between."""
-        M, theta = self.bank.M, self.theta
-        total = self._average(self.bank.theta_var() + (M - theta) ** 2)  # (D, F)
-        return {name: float(np.sqrt(total[i, j])) for name, (i, j) in _GAIN_INDEX.items()}
-
-    def actuation(self) -> dict[str, Any]:
-        """The actuation posterior: MAP and mean (and std) of delay and lag, s, and the weights.
-
-        Keys: delay_map, lag_map, weight_map, delay_mean, lag_mean, delay_std, lag_std
-        (floats) and weights, delays, lags (arrays (B,)).
-        """
-        w, b = self.weights, self.map_index
-        mean_d, mean_l = float(w @ self.delays), float(w @ self.lags)
-        return {
-            "delay_map": float(self.delays[b]), "lag_map": float(self.lags[b]),
-            "weight_map": float(w[b]), "delay_mean": mean_d, "lag_mean": mean_l,
-            "delay_std": math.sqrt(max(float(w @ (self.delays - mean_d) ** 2), 0.0)),
-            "lag_std": math.sqrt(max(float(w @ (self.lags - mean_l) ** 2), 0.0)),
-            "weights": w, "delays": self.delays.copy(), "lags": self.lags.copy(),
-        }
 
     def save(self, path: str | Path) -> None:
         """Write bank, weights, prior, grid, dt and feature names to an .npz, deterministically."""
@@ -561,21 +693,17 @@ class LearnedLaneModel:
             without the actuation bank, is refused with a message saying so), its features
             differ from ``FEATURES``, or its dt differs from ``config.dt``.
         """
+        def check(files: dict[str, NDArray[Any]]) -> None:
+            if "estimator" in files:
+                raise ValueError("it is a joint-filter file: read it with "
+                                 "load_environment_model or FilteredLaneModel.load")
+            if "version" in files and _scalar(files["version"], "version") == 1:
+                raise ValueError(
+                    "it is a version-1 file (the 8-feature model without the actuation "
+                    f"bank), this model reads version {FILE_VERSION}: learn it anew")
+
         p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"environment model file not found: {p}")
-        try:
-            with np.load(p, allow_pickle=False) as data:
-                if "version" in data.files and _scalar(np.array(data["version"]), "version") == 1:
-                    raise ValueError(
-                        "it is a version-1 file (the 8-feature model without the actuation "
-                        f"bank), this model reads version {FILE_VERSION}: learn it anew")
-                missing = [k for k in _FILE_KEYS if k not in data.files]
-                if missing:
-                    raise ValueError(f"lacks {missing} (has {sorted(data.files)})")
-                a = {k: np.array(data[k]) for k in _FILE_KEYS}
-        except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
-            raise ValueError(f"environment model file {p} is not valid: {exc}") from exc
+        a = read_model_file(p, _FILE_KEYS, check)
         names = tuple(str(f) for f in a["features"].reshape(-1))
         if names != FEATURES:
             raise ValueError(f"environment model file {p}: feature set mismatch, file has "
@@ -607,3 +735,72 @@ class LearnedLaneModel:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"environment model file {p}: {exc}") from exc
         return model
+
+
+def read_model_file(
+    path: Path, keys: tuple[str, ...],
+    check: Callable[[dict[str, NDArray[Any]]], None] | None = None,
+) -> dict[str, NDArray[Any]]:
+    """The arrays ``keys`` of a saved posterior (.npz without pickles), after ``check`` of all
+    of them (which raises ValueError to refuse the file).
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no such file.
+    ValueError
+        If it is not a readable .npz, ``check`` refuses it, or a key is missing.
+    """
+    if not path.is_file():
+        raise FileNotFoundError(f"environment model file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            files = {k: np.array(data[k]) for k in data.files}
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        raise ValueError(f"environment model file {path} is not valid: {exc}") from exc
+    try:
+        if check is not None:
+            check(files)
+        missing = [k for k in keys if k not in files]
+        if missing:
+            raise ValueError(f"lacks {missing} (has {sorted(files)})")
+    except ValueError as exc:
+        raise ValueError(f"environment model file {path} is not valid: {exc}") from exc
+    return {k: files[k] for k in keys}
+
+
+def make_environment_model(config: LearnedLaneModelConfig | None = None) -> LearnableLaneModel:
+    """A fresh learnable p(x'|x,u) of ``config.estimator``: the joint filter ("filter",
+    :class:`~fepilot.rover.env_filter.FilteredLaneModel`) or the regression
+    (:class:`LearnedLaneModel`)."""
+    cfg = config or LearnedLaneModelConfig()
+    if cfg.estimator == "regression":
+        return LearnedLaneModel(cfg)
+    from fepilot.rover.env_filter import FilteredLaneModel
+
+    return FilteredLaneModel(cfg)
+
+
+def load_environment_model(path: str | Path,
+                           config: LearnedLaneModelConfig | None = None) -> LearnableLaneModel:
+    """Read a saved posterior of either learner; the file says which (``save`` of each).
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        As the learner's ``load``.
+    """
+    p = Path(path)
+    estimator = "regression"
+    if p.is_file():
+        try:
+            with np.load(p, allow_pickle=False) as data:
+                if "estimator" in data.files:
+                    estimator = str(np.array(data["estimator"]).reshape(-1)[0])
+        except (OSError, zipfile.BadZipFile, EOFError, ValueError):
+            pass  # the learner's load says what is wrong with it
+    if estimator == "filter":
+        from fepilot.rover.env_filter import FilteredLaneModel
+
+        return FilteredLaneModel.load(p, config)
+    return LearnedLaneModel.load(p, config)
