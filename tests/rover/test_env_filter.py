@@ -119,7 +119,7 @@ def test_predictive_against_monte_carlo_and_the_information_form():
         assert ig[a] == pytest.approx(expected, rel=1e-9)
 
 
-def _closed_loop(model, seed, steps=700, delay_taps=None):
+def _closed_loop(model, seed, steps=700, delay_taps=None, theta_at=lambda k: TRUTH):
     """A robot of gains TRUTH on alternating straights and curves, seen through a noisy pose
     (0.01 m, 0.05 rad), steered by a feedback on that pose plus a slow excitation."""
     rng = np.random.default_rng(seed)
@@ -133,7 +133,7 @@ def _closed_loop(model, seed, steps=700, delay_taps=None):
                  + 0.8 * math.sin(0.31 * k) + 0.4 * rng.normal())
         u = np.array([v, omega])
         u_bar = u if delay_taps is None else delay_taps @ np.vstack([u, hist])
-        x = _ode_step(x, u_bar, kappa, TRUTH, n=20) + rng.normal(size=2) * [1e-4, 0.01]
+        x = _ode_step(x, u_bar, kappa, theta_at(k), n=20) + rng.normal(size=2) * [1e-4, 0.01]
         z_next = x + rng.normal(size=2) * [0.01, 0.05]
         model.observe(z, u, EnvContext(u_hist=hist.copy(), kappa=kappa), z_next)
         hist = np.vstack([u, hist[:-1]])
@@ -150,6 +150,23 @@ def test_closed_loop_identification_where_the_regression_is_biased(seed):
     # the command reacts to the pose's noise within its own period: the regression of the
     # measured increments overestimates the speed and turn gains (docs/learning.md)
     assert np.all(regression[:2] - TRUTH[:2] > 0.5 * TOL[:2]), regression
+
+
+def test_forgetting_tracks_a_robot_that_changes():
+    """The turn gain drops from 0.45 to 0.3 halfway (a motor wearing out): with forget = 0.97
+    the filter follows it; exact Bayes (forget = 1) averages the two halves."""
+    changed = TRUTH * [1.0, 0.3 / 0.45, 1.0, 1.0]
+
+    def theta_at(k):
+        return TRUTH if k < 500 else changed
+
+    cfg = {"delays": (0.0,), "lags": (0.0,)}
+    tracked = _closed_loop(FilteredLaneModel(LearnedLaneModelConfig(forget=0.97, **cfg)), 4,
+                           steps=1000, theta_at=theta_at)
+    exact = _closed_loop(FilteredLaneModel(LearnedLaneModelConfig(**cfg)), 4, steps=1000,
+                         theta_at=theta_at)
+    assert abs(tracked[1] - 0.3) < 0.05, tracked
+    assert abs(exact[1] - 0.3) > 2 * abs(tracked[1] - 0.3), exact
 
 
 def test_evidence_picks_the_delay_and_the_noise():

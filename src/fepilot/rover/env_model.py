@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import zipfile
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -202,7 +203,7 @@ class LearnedLaneModelConfig:
         return delay.reshape(-1), lag.reshape(-1)
 
 
-class LearnableLaneModel:
+class LearnableLaneModel(ABC):
     """What every learnable p(x'|x,u) of a bank of actuation models shares (docs/learning.md).
 
     The bank is the grid ``config.delays`` x ``config.lags``; each model b filters the command
@@ -228,6 +229,7 @@ class LearnableLaneModel:
     rejected: int
     skipped: int
     last_rejection: str | None
+    _gated_run: int  # consecutive gated observations (docs, "Gating")
 
     def __init__(self, config: LearnedLaneModelConfig | None = None) -> None:
         self.config = config or LearnedLaneModelConfig()
@@ -242,9 +244,9 @@ class LearnableLaneModel:
         return int(self.delays.shape[0])
 
     @property
+    @abstractmethod
     def log_w(self) -> FloatArray:
         """Normalized log posterior probabilities of the B actuation models, (B,)."""
-        raise NotImplementedError
 
     @property
     def weights(self) -> FloatArray:
@@ -327,10 +329,10 @@ class LearnableLaneModel:
             raise ValueError(f"x, u, x_next must be (2,), got {x.shape}, {u.shape}, {x_next.shape}")
         return x, u, x_next
 
+    @abstractmethod
     def _mixture(self, x: FloatArray, u: ArrayLike, ctx: EnvContext | None,
                  held: bool, cov: bool) -> tuple[FloatArray, FloatArray | None]:
         """Mixture mean of x' - x (N, M, 2) and, if ``cov``, covariance (N, M, 2, 2)."""
-        raise NotImplementedError
 
     def _spread(self, delta_b: FloatArray, cov: bool,
                 w: FloatArray | None = None) -> tuple[FloatArray, FloatArray | None]:
@@ -382,19 +384,19 @@ class LearnableLaneModel:
             return np.asarray(mean[0], dtype=np.float64), cov[0]
         return np.asarray(mean, dtype=np.float64), cov
 
+    @abstractmethod
     def info_gain(self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None = None) -> FloatArray:
         """Expected information about the gains of the next observation, nats, (N, M)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def observe(
         self, x: ArrayLike, u: ArrayLike, ctx: EnvContext | None, x_next: ArrayLike
     ) -> bool:
         """Learn from one transition x -(u)-> x_next, each (2,); True if accepted."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _theta_stack(self) -> tuple[FloatArray, FloatArray]:
         """Each model's posterior mean and variance of Theta, each (B, 2, 4)."""
-        raise NotImplementedError
 
     @property
     def theta(self) -> FloatArray:
@@ -433,9 +435,9 @@ class LearnableLaneModel:
             "weights": w, "delays": self.delays.copy(), "lags": self.lags.copy(),
         }
 
+    @abstractmethod
     def save(self, path: str | Path) -> None:
         """Write the posterior to an .npz, deterministically."""
-        raise NotImplementedError
 
 
 class LearnedLaneModel(LearnableLaneModel):
