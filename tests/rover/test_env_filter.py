@@ -184,6 +184,28 @@ def test_evidence_picks_the_delay_and_the_noise():
     np.testing.assert_allclose(np.sqrt(R), [0.01, 0.05], rtol=0.35)
 
 
+def test_occams_window_drops_only_what_does_not_matter(tmp_path):
+    """Dropping filters below 1e-12 of the MAP changes the predictions by less than 1e-9 (here
+    on 400 closed-loop steps), the saved file keeps the dropped ones at weight 0."""
+    cfg = {"delays": (0.0, 0.1, 0.2), "lags": (0.0, 0.2)}
+    pruned = FilteredLaneModel(LearnedLaneModelConfig(**cfg))
+    full = FilteredLaneModel(LearnedLaneModelConfig(prune_below=0.0, **cfg))
+    _closed_loop(pruned, seed=6, steps=400)
+    _closed_loop(full, seed=6, steps=400)
+    dropped = int(np.sum(~np.isfinite(pruned.log_w_all)))
+    assert dropped > pruned.log_w_all.size // 2 and np.all(np.isfinite(full.log_w_all))
+    x, u = np.array([0.01, -0.1]), np.array([[0.2, 1.0], [0.1, -0.5], [0.25, 0.0]])
+    ctx = EnvContext(u_hist=np.full((8, 2), 0.15), kappa=2.0)
+    for a, b in zip(pruned.predict(x, u, ctx), full.predict(x, u, ctx), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+    pruned.save(tmp_path / "m.npz")
+    back = load_environment_model(tmp_path / "m.npz")
+    assert int(np.sum(~np.isfinite(back.log_w_all))) == dropped
+    np.testing.assert_array_equal(back.predict(x, u, ctx)[0], pruned.predict(x, u, ctx)[0])
+    with pytest.raises(ValueError, match="prune_below"):
+        LearnedLaneModelConfig(prune_below=1.0)
+
+
 def test_refusals_skips_and_chains():
     m = _one_model()
     ctx = EnvContext(u_hist=np.full((8, 2), 0.2))

@@ -80,6 +80,16 @@ class FilterBank:
     def __len__(self) -> int:
         return int(self.mean.shape[0])
 
+    def subset(self, index: NDArray[np.intp]) -> FilterBank:
+        """The beliefs of the models ``index`` (copies)."""
+        return FilterBank(self.mean[index], self.cov[index], self.D)
+
+    def replaced(self, index: NDArray[np.intp], part: FilterBank) -> FilterBank:
+        """This bank with the models ``index`` replaced by ``part``'s beliefs (in order)."""
+        mean, cov = self.mean.copy(), self.cov.copy()
+        mean[index], cov[index] = part.mean, part.cov
+        return FilterBank(mean, cov, self.D)
+
     def predict(self, x_mean: ArrayLike, J: ArrayLike, Q: ArrayLike) -> FilterBank:
         """The time update of x' = f(x, theta) + w; theta is static (Eq. ekf_predict).
 

@@ -199,15 +199,27 @@ class FilteredLaneModel(LearnableLaneModel):
 
     # -- the slice the policy sees ---------------------------------------------------------
     @property
+    def log_w_all(self) -> FloatArray:
+        """Normalized log posterior probabilities of the G filters, (G,); -inf for a filter
+        dropped by Occam's window."""
+        return self._log_w_all
+
+    @log_w_all.setter
+    def log_w_all(self, value: FloatArray) -> None:
+        self._log_w_all = value
+        lw = value.reshape(self.H, self.B)
+        self._noise_index = int(np.argmax(np.logaddexp.reduce(lw, axis=1)))
+        self._log_w = normalized_log(lw[self._noise_index])
+
+    @property
     def noise_index(self) -> int:
         """The most probable noise hypothesis h (its marginal over the actuation models)."""
-        lw = self.log_w_all.reshape(self.H, self.B)
-        return int(np.argmax(np.logaddexp.reduce(lw, axis=1)))
+        return self._noise_index
 
     @property
     def log_w(self) -> FloatArray:
         """Log weights of the B actuation models within the MAP noise hypothesis (normalized)."""
-        return normalized_log(self.log_w_all.reshape(self.H, self.B)[self.noise_index])
+        return self._log_w
 
     def _rows(self) -> slice:
         h = self.noise_index
@@ -333,12 +345,15 @@ class FilteredLaneModel(LearnableLaneModel):
         Q, R = noise_split(self.gamma0[None, :], self.splits)  # (H, 2) each
         Qg, Rg = np.repeat(Q, B, axis=0), np.repeat(R, B, axis=0)  # (G, 2), h-major
         Rm = Rg[:, :, None] * np.eye(2)  # (G, 2, 2)
+        live = np.flatnonzero(np.isfinite(self.log_w_all))  # inside Occam's window
+        Rm, Qg = Rm[live], Qg[live]
         follows = self._chain_end is not None and np.array_equal(self._chain_end, x)
-        bank = self.bank if follows else self.bank.reset_observed(x, Rm)
+        bank = self.bank.subset(live)
+        bank = bank if follows else bank.reset_observed(x, Rm)
         lam = self.config.forget
         bank = bank.forget_parameters(lam, float(np.trace(self.cov0[2:, 2:])))
         u_bar = np.tile(self.mean_command(u[None, :], ctx)[:, 0], (H, 1))  # (G, 2)
-        nxt, J = lane_step(bank.mean[:, :2], u_bar, ctx.kappa, bank.mean[:, 2:], self.dt)
+        nxt, J = lane_step(bank.mean[:, :2], u_bar[live], ctx.kappa, bank.mean[:, 2:], self.dt)
         try:
             pred = bank.predict(nxt, J, Qg[:, :, None] * np.eye(2))  # (Eq. ekf_predict)
             e = x_next - nxt
@@ -346,7 +361,9 @@ class FilteredLaneModel(LearnableLaneModel):
             new, log_p, m2 = pred.correct(e, Rm)  # (Eq. ekf_update, Eq. ekf_evidence)
             if not np.all(np.isfinite(log_p)):
                 raise RejectedUpdate("non-finite predictive density")
-            self._gate(m2.reshape(H, B)[self.noise_index])
+            m2_all = np.zeros(H * B)  # (the dropped filters have weight 0)
+            m2_all[live] = m2
+            self._gate(m2_all.reshape(H, B)[self.noise_index])
         except RejectedUpdate as exc:
             return self._refuse(str(exc))
         # the one-step residual of the measured pose under the MAP filter's gains (Eq.
@@ -357,9 +374,14 @@ class FilteredLaneModel(LearnableLaneModel):
         r[1] = float(_wrap(np.array(r[1])))
         nf = self.config.noise_forget
         self.gamma_sum, self.gamma_n = nf * self.gamma_sum + r * r, nf * self.gamma_n + 1.0
-        # log w_g <- lam log w_g + log p_g(z'), over all G filters (Eq. evidence, Eq. forget_w)
-        self.log_w_all = normalized_log(lam * self.log_w_all + log_p)
-        self.bank = new
+        # log w_g <- lam log w_g + log p_g(z'), over the live filters (Eq. evidence, forget_w)
+        lw = np.full(H * B, -np.inf)
+        lw[live] = lam * self.log_w_all[live] + log_p
+        lw = normalized_log(lw)
+        if lam == 1.0 and self.config.prune_below > 0:  # Occam's window (docs)
+            lw[lw < np.max(lw) + math.log(self.config.prune_below)] = -np.inf
+        self.log_w_all = lw
+        self.bank = self.bank.replaced(live, new)
         self._chain_end = x_next.copy()
         self.accepted += 1
         self.last_rejection = None
@@ -421,8 +443,10 @@ class FilteredLaneModel(LearnableLaneModel):
             if bank.mean.shape != (G, _N) or log_w.shape != (G,):
                 raise ValueError(f"beliefs {bank.mean.shape} and weights {log_w.shape} do not "
                                  f"fit the {G} filters of the grid")
-            if not (np.all(np.isfinite(log_w)) and abs(np.logaddexp.reduce(log_w)) < 1e-9):
-                raise ValueError("log_w is not a normalized finite log-probability vector")
+            # -inf: a filter dropped by Occam's window
+            if not (np.all((log_w < np.inf) & ~np.isnan(log_w)) and np.any(np.isfinite(log_w))
+                    and abs(np.logaddexp.reduce(log_w)) < 1e-9):
+                raise ValueError("log_w is not a normalized log-probability vector")
             if not (np.all(np.isfinite(bank.mean)) and np.all(np.isfinite(bank.cov))):
                 raise ValueError("non-finite beliefs")
             np.linalg.cholesky(bank.cov)

@@ -146,6 +146,9 @@ class LearnedLaneModelConfig:
     noise_weight: float = 20.0
     noise_forget: float = 0.98
     noise_splits: tuple[float, ...] = (0.3, 0.6, 0.85, 0.95, 0.99)
+    # The joint filter's Occam's window: with forget = 1, a filter whose weight falls below
+    # this times the largest is dropped for good (docs, "Occam's window"); 0 keeps them all.
+    prune_below: float = 1e-12
 
     def __post_init__(self) -> None:
         for name in ("dt", "prior_std", "sigma_d", "sigma_phi"):
@@ -181,6 +184,8 @@ class LearnedLaneModelConfig:
             raise ValueError(f"noise_splits must be distinct numbers in (0, 1), "
                              f"got {self.noise_splits!r}")
         object.__setattr__(self, "noise_splits", splits)
+        if not 0.0 <= self.prune_below < 1.0:
+            raise ValueError(f"prune_below must be in [0, 1), got {self.prune_below!r}")
         object.__setattr__(self, "delays", _floats("delays", self.delays))
         object.__setattr__(self, "lags", _floats("lags", self.lags))
 
