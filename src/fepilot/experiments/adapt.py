@@ -256,7 +256,8 @@ def describe(metrics: dict[str, Any], out: Path, figures: Sequence[Path] = ()) -
         f"adapt: {len(metrics['seeds'])} seed(s) x {metrics['duration_s']:.0f} s on a robot "
         f"with speed gain {truth['speed_gain']:.2f}, turn gain {truth['turn_gain']:.2f}, "
         f"delay {metrics['vehicle']['delay']:.2f} s, lags {metrics['vehicle']['lag_v']:.2f}/"
-        f"{metrics['vehicle']['lag_omega']:.2f} s, trim {metrics['vehicle']['trim']:.2f}",
+        f"{metrics['vehicle']['lag_omega']:.2f} s, trim {metrics['vehicle']['trim']:.2f}; "
+        f"learner: {metrics.get('estimator', 'filter')}",
         f"{'variant':<17} {'RMS d (last 30 s)':>18} {'RMS phi':>9} {'in lane':>8} "
         f"{'d mean':>8} {'d std':>7} {'phi mean':>9} {'phi std':>8}",
     ]
