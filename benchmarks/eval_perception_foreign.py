@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository, 
 
 from tests.perception.foreign import FAMILIES, ROBOT, make_config
 from tests.perception.foreign.video import build_scene, write_calibration, write_video
+from tests.perception.foreign.world import MAPS
 
 DEFAULT_SEEDS = (1, 2, 3)
 REPO = Path(__file__).resolve().parents[1]
@@ -59,6 +60,12 @@ def code_version() -> dict[str, Any]:
             return ""
     return {"commit": git("rev-parse", "HEAD"),
             "src_modified": bool(git("status", "--porcelain", "--", "src"))}
+
+
+def joins_curves(map_name: str) -> bool:
+    """Whether a map's loop joins two curves without a straight between them (an S-bend)."""
+    route = MAPS[map_name][0]
+    return any(a != "S" and b != "S" for a, b in zip(route, route[1:] + route[:1], strict=True))
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -83,7 +90,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         geo = root / "geometry.json"
         geo.write_text(json.dumps({"lane_width": r.lane_width, "white_width": r.white_width,
                                    "yellow_width": r.yellow_width, "dash_on": r.dash_on,
-                                   "dash_off": r.dash_off, "corner_radius": 0.5 * r.tile}))
+                                   "dash_off": r.dash_off, "corner_radius": 0.5 * r.tile,
+                                   "curve_joins": joins_curves(cfg.map_name)}))
         argv += ["--geometry", str(geo)]
     with contextlib.redirect_stdout(io.StringIO()):
         code = fepilot_main(argv)
@@ -167,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="results file (default OUT/results.json)")
     ap.add_argument("--clean", action="store_true", help="delete each video after perceiving")
     ap.add_argument("--tell-geometry", action="store_true",
-                    help="pass each world's paint geometry to perceive (--geometry)")
+                    help="pass each world's paint geometry and whether its map joins two curves "
+                    "(S-bends) to perceive (--geometry)")
     args = ap.parse_args(argv)
     families = ["none", *FAMILIES] if args.family == "each" else [args.family]
     jobs = [{"seed": s, "family": f, "direction": d, "duration": args.duration, "fps": args.fps,

@@ -255,3 +255,46 @@ def test_segments_beyond_a_quarter_turn_do_not_vote_through_it() -> None:
     assert use[0].tolist() == [True, True, False]
     tab_inf = ShapeTable(np.array([0.0]), np.array([k]), np.array([lc]))
     assert tab_inf.votes_in_range(sf, np.array([0]), ref=(0.0, 0.0))[3].all()
+
+
+def test_curve_joins_vote_through_an_s_bend() -> None:
+    # a left curve under the robot turning into a right curve 0.15 m ahead (an S-bend); the
+    # paint edges from the arcs' own parametrization, seen from the robot at (d, phi)
+    g = LaneGeometry(other_lane=False, curve_joins=True)
+    k1, k2, lc, d, phi = 2.4, -5.46, 0.15, 0.02, 0.1
+    near, far = g.transition_types()
+    assert {(2.4, -5.46), (-5.46, 2.4)} <= set(zip(near.tolist(), far.tolist(), strict=True))
+    assert len(LaneGeometry().transition_types()[0]) == 4  # off by default: no joins
+    with pytest.raises(ValueError, match="curve_joins"):
+        LaneGeometry(curve_joins="yes")  # type: ignore[arg-type]
+
+    def centre(s: float) -> tuple[float, float, float]:
+        # centre-line point and heading at arc length s: arc k1 up to lc, then arc k2
+        if s <= lc:
+            return np.sin(k1 * s) / k1, (1 - np.cos(k1 * s)) / k1, k1 * s
+        x0, y0, h0 = centre(lc)
+        h = h0 + k2 * (s - lc)
+        return x0 + (np.sin(h) - np.sin(h0)) / k2, y0 - (np.cos(h) - np.cos(h0)) / k2, h
+
+    W = g.lane_width
+    R = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])  # lane -> robot
+    pts, left = [], []
+    for y_e, pl in ((0.5 * W, True), (0.5 * W + g.yellow_width, False)):
+        for s in np.r_[np.arange(0.05, 0.13, 0.03), np.arange(0.17, 0.40, 0.03)]:
+            ends = []
+            for u in (s, s + 0.003):
+                x, y, h = centre(u)
+                ends.append(np.array([x - y_e * np.sin(h), y + y_e * np.cos(h) - d]) @ R.T)
+            pts.append(ends)
+            left.append(pl)
+    n = len(pts)
+    segs = GroundSegments(np.array(pts), np.full(n, YELLOW), np.array(left), np.ones(n))
+    sf = SegmentFrame.build(segs, g, 1.0, 1.5)
+    dv, pv, ok = shape_votes(sf, np.array([k1, k1]), np.array([k2, k1]), np.array([lc, np.inf]),
+                             ref=(d, phi), curve_angle=g.curve_angle)
+    assert ok[0].all()
+    np.testing.assert_allclose(dv[0], d, atol=1e-4)  # the join: every segment exact
+    np.testing.assert_allclose(pv[0], phi, atol=1e-3)
+    assert np.max(np.abs(pv[1] - phi)) > 0.05  # the pure left curve does not explain them
+    f = HistogramLaneFilter(g)
+    assert f.shapes.H == len(f.shapes.k1) == 3 + 6 * f.shapes.L

@@ -17,7 +17,8 @@ def register(subparsers: Any) -> None:
                    "camera_extrinsic/); default: the simulator's camera")
     p.add_argument("--robot", help="robot name of the calibration files")
     p.add_argument("--geometry", help="lane geometry file (.json or .toml: lane_width, "
-                   "white_width, yellow_width, dash_on, dash_off, curvatures or corner_radius); "
+                   "white_width, yellow_width, dash_on, dash_off, curvatures or corner_radius, "
+                   "curve_joins); "
                    "default: Duckietown's paint on the paper's loop")
     p.add_argument("--fps", type=float, default=0.0,
                    help="frame rate of the video (default: the file's, else 30)")

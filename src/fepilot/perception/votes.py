@@ -66,6 +66,11 @@ class LaneGeometry:
         tight right turn, where the robot's own white line is out of view): every white
         segment then also votes as an edge of that far line (``edge_offsets`` row 2), so a
         frame that shows only the far white line is not read as the near one.
+    curve_joins : bool
+        The road may join two curves without a straight between them (an S-bend): the
+        road-shape hypotheses then include the change points curve -> other curve
+        (``transition_types``). Off by default: on loops without S-bends the extra
+        hypotheses cost the clockwise straights' heading (docs/perception.md).
     """
 
     lane_width: float = 0.21
@@ -76,6 +81,7 @@ class LaneGeometry:
     curvatures: tuple[float, ...] = (-5.46, 0.0, 2.4)
     curve_angle: float = math.pi / 2
     other_lane: bool = True
+    curve_joins: bool = False
 
     def __post_init__(self) -> None:
         for name in ("lane_width", "white_width", "yellow_width", "dash_on", "dash_off"):
@@ -86,9 +92,10 @@ class LaneGeometry:
             raise ValueError("LaneGeometry.curvatures must be a non-empty list of numbers")
         if len(set(self.curvatures)) != len(self.curvatures):
             raise ValueError("LaneGeometry.curvatures must not repeat a value")
-        if not isinstance(self.other_lane, bool):
-            raise ValueError(f"LaneGeometry.other_lane must be true or false, got "
-                             f"{self.other_lane!r}")
+        for name in ("other_lane", "curve_joins"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"LaneGeometry.{name} must be true or false, got "
+                                 f"{getattr(self, name)!r}")
         if math.isnan(self.curve_angle) or self.curve_angle <= 0:
             raise ValueError(f"LaneGeometry.curve_angle must be positive (inf: unknown), got "
                              f"{self.curve_angle!r}")
@@ -140,13 +147,16 @@ class LaneGeometry:
         """Curvature before and after each possible change point, (T,) each.
 
         Entries straight -> curve first, then exits curve -> straight (none without a 0 in
-        ``curvatures``).
+        ``curvatures``), then, with ``curve_joins``, every curve -> other curve.
         """
         if 0.0 not in self.curvatures:
             return np.zeros(0), np.zeros(0)
         curves = [k for k in self.curvatures if k != 0.0]
         near = [0.0] * len(curves) + curves
         far = curves + [0.0] * len(curves)
+        if self.curve_joins:  # curve -> curve (S-bends), after the others
+            near += [a for a in curves for b in curves if a != b]
+            far += [b for a in curves for b in curves if a != b]
         return np.array(near, dtype=np.float64), np.array(far, dtype=np.float64)
 
     def edge_offsets(self) -> FloatArray:
