@@ -20,63 +20,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.sim.camera import Camera
-from fepilot.sim.randomize import FAMILIES, HELD_OUT, HELD_OUT_SEEDS, draw_world
-from fepilot.sim.track import Track, wrap_angle
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository, for tests/
 
+from tests.perception.drives import odometry_drive_errors, plain_video_errors
 
-def errors(ranges: object, seeds: tuple[int, ...], frames: int) -> np.ndarray:
-    """Rows (curve, d error, phi error, known) of every frame of both directions."""
-    rows = []
-    for seed in seeds:
-        world = draw_world(np.random.default_rng(seed), ranges)  # type: ignore[arg-type]
-        for clockwise in (False, True):
-            track = world.track_for(clockwise)
-            est = LanePoseEstimator(world.reported)
-            rng = np.random.default_rng(seed + 100)
-            dt, v = 0.05, 0.22
-            for i in range(frames):
-                t = i * dt
-                d = 0.05 * np.sin(2 * np.pi * t / 5.3 + seed)  # weaving +-5 cm, +-0.3 rad
-                phi = 0.3 * np.sin(2 * np.pi * t / 3.7 + 1 + seed)
-                x, y, th = track.pose_at(0.3 + v * t, d, phi)
-                truth = track.lane_pose(x, y, th)
-                e = est.process(world.render(x, y, th, rng, (v, 0.0)), dt)  # no odometry
-                rows.append((truth.segment == "curve", e.d - truth.d,
-                             float(wrap_angle(e.phi - truth.phi)), e.known))
-    return np.array(rows, dtype=float)
-
-
-def drive_errors(frames: int = 1000) -> np.ndarray:
-    """Rows (curve, d error, phi error, known) of the drive of ``test_accuracy.py``."""
-    tr = Track.loop()
-    cam = Camera()
-    est = LanePoseEstimator(cam.calibration)
-    rng = np.random.default_rng(0)
-    dt, v = 0.05, 0.2
-    prev = None
-    rows = []
-    for i in range(frames):
-        s = v * dt * i
-        d, phi = 0.04 * np.sin(2 * np.pi * s / 1.7), 0.25 * np.sin(2 * np.pi * s / 1.1 + 1.0)
-        x, y, th = tr.pose_at(s, d, phi)
-        truth = tr.lane_pose(x, y, th)
-        img = cam.render(tr, x, y, th, rng)
-        if prev is None:
-            e = est.process(img)
-        else:  # the command that moved the robot between the two frames (odometry)
-            vv = float(np.hypot(x - prev[0], y - prev[1]) / dt)
-            ww = float(wrap_angle(th - prev[2])) / dt
-            e = est.process(img, dt, vv, ww)
-        prev = (x, y, th)
-        rows.append((truth.segment == "curve", e.d - truth.d,
-                     float(wrap_angle(e.phi - truth.phi)), e.known))
-    return np.array(rows, dtype=float)
+from fepilot.sim.randomize import FAMILIES, HELD_OUT, HELD_OUT_SEEDS
 
 
 def drive_table(err: np.ndarray) -> None:
@@ -98,6 +51,9 @@ def row(name: str, err: np.ndarray) -> str:
     cells = []
     for curve in (0, 1):
         sel = (err[:, 0] == curve) & (err[:, 3] > 0)
+        if not sel.any():  # a short drive may see no curve
+            cells += ["-", "-"]
+            continue
         d, p = np.abs(err[sel, 1]) * 100, np.abs(err[sel, 2])
         cells += [f"{np.median(d):.2f} / {np.percentile(d, 95):.2f}",
                   f"{np.median(p):.3f} / {np.percentile(p, 95):.3f}"]
@@ -115,15 +71,15 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     if args.drive:
-        drive_table(drive_errors())
+        drive_table(odometry_drive_errors())
         return 0
     seeds = tuple(HELD_OUT_SEEDS[: args.seeds])
     print("| family | straight d | straight phi | curve d | curve phi | known |")
     print("|---|---|---|---|---|---|")
     for fam in args.families:
         ranges = HELD_OUT if fam == "all" else HELD_OUT.only(fam)
-        print(row("all at once" if fam == "all" else fam, errors(ranges, seeds, args.frames)),
-              flush=True)
+        err = plain_video_errors(ranges, seeds, args.frames)
+        print(row("all at once" if fam == "all" else fam, err), flush=True)
     return 0
 
 

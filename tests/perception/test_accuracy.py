@@ -4,40 +4,18 @@ import cv2
 import numpy as np
 import pytest
 
-from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.sim.camera import Camera
-from fepilot.sim.track import Track, wrap_angle
+from tests.perception.drives import odometry_drive_errors
 
 N_FRAMES = 1000
 
 
 @pytest.fixture(scope="module")
 def errors() -> np.ndarray:
-    """Drive 1000 frames (20 fps, 0.2 m/s, weaving in d and phi) with random lighting."""
+    """Drive 1000 frames (20 fps, 0.2 m/s, weaving in d and phi) with random lighting; rows
+    (d error, phi error, curve, known)."""
     cv2.setNumThreads(1)
-    tr = Track.loop()
-    cam = Camera()  # default Effects: gain 0.6..1.4, colour cast, offset, blur, noise
-    est = LanePoseEstimator(cam.calibration)
-    rng = np.random.default_rng(0)
-    dt, v = 0.05, 0.2
-    prev = None
-    out = []
-    for i in range(N_FRAMES):
-        s = v * dt * i
-        d, phi = 0.04 * np.sin(2 * np.pi * s / 1.7), 0.25 * np.sin(2 * np.pi * s / 1.1 + 1.0)
-        x, y, th = tr.pose_at(s, d, phi)
-        truth = tr.lane_pose(x, y, th)
-        img = cam.render(tr, x, y, th, rng)
-        if prev is None:
-            e = est.process(img)
-        else:  # the command that moved the robot between the two frames (odometry)
-            vv = float(np.hypot(x - prev[0], y - prev[1]) / dt)
-            ww = float(wrap_angle(th - prev[2])) / dt
-            e = est.process(img, dt, vv, ww)
-        prev = (x, y, th)
-        out.append((e.d - truth.d, float(wrap_angle(e.phi - truth.phi)),
-                    truth.segment == "curve", e.known))
-    return np.array(out, dtype=float)
+    rows = odometry_drive_errors(N_FRAMES)
+    return rows[:, [1, 2, 0, 3]]
 
 
 @pytest.mark.slow

@@ -15,32 +15,14 @@ import cv2
 import numpy as np
 import pytest
 
-from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.sim.randomize import HELD_OUT, HELD_OUT_SEEDS, draw_world
-from fepilot.sim.track import wrap_angle
+from fepilot.sim.randomize import HELD_OUT, HELD_OUT_SEEDS
+from tests.perception.drives import plain_video_errors
 
 
 @pytest.fixture(scope="module")
 def errors() -> np.ndarray:
     cv2.setNumThreads(1)
-    rows = []
-    for seed in HELD_OUT_SEEDS[:2]:
-        world = draw_world(np.random.default_rng(seed), HELD_OUT)
-        for clockwise in (False, True):
-            track = world.track_for(clockwise)
-            est = LanePoseEstimator(world.reported)
-            rng = np.random.default_rng(seed + 100)
-            dt, v = 0.05, 0.22
-            for i in range(160):
-                t = i * dt
-                d = 0.05 * np.sin(2 * np.pi * t / 5.3 + seed)  # weaving +-5 cm, +-0.3 rad
-                phi = 0.3 * np.sin(2 * np.pi * t / 3.7 + 1 + seed)
-                x, y, th = track.pose_at(0.3 + v * t, d, phi)
-                truth = track.lane_pose(x, y, th)
-                e = est.process(world.render(x, y, th, rng, (v, 0.0)), dt)  # no odometry
-                rows.append((truth.segment == "curve", e.d - truth.d,
-                             float(wrap_angle(e.phi - truth.phi)), e.known))
-    return np.array(rows, dtype=float)
+    return plain_video_errors(HELD_OUT, tuple(HELD_OUT_SEEDS[:2]), frames=160)
 
 
 @pytest.mark.slow
