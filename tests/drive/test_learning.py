@@ -15,9 +15,10 @@ import pytest
 
 from fepilot import Controller
 from fepilot.drive.config import DriveConfig
-from fepilot.drive.loop import DriveLoop, ScheduledPreferences, log_columns
+from fepilot.drive.loop import DriveLoop, ScheduledPreferences, environment_model, log_columns
 from fepilot.human.scripted import Schedule
 from fepilot.recording.csvlog import RunLog, read_log
+from fepilot.rover.env_filter import FilteredLaneModel
 from fepilot.rover.env_model import EnvContext, LearnedLaneModel, LearnedLaneModelConfig
 from fepilot.rover.params import load_preset
 
@@ -148,3 +149,20 @@ def test_a_refused_update_is_logged_and_keeps_the_posterior(tmp_path: Path) -> N
             if m.topic == TOPICS["log"]]
     assert any("environment model update refused" in t and "gated" in t for t in logs)
     assert any(m.topic == TOPICS["env_model"] for m in read_messages(tmp_path / "run.mcap"))
+
+
+def test_a_saved_posterior_is_read_by_the_learner_that_wrote_it(tmp_path: Path) -> None:
+    """--env-model reads either learner's file; an explicit --estimator that contradicts the
+    file is an error that says so, and --learn online builds the joint filter by default."""
+    LearnedLaneModel(LearnedLaneModelConfig(dt=PARAMS.dt)).save(tmp_path / "regression.npz")
+    FilteredLaneModel(LearnedLaneModelConfig(dt=PARAMS.dt)).save(tmp_path / "filter.npz")
+    assert isinstance(environment_model(PARAMS.dt, "off", tmp_path / "regression.npz"),
+                      LearnedLaneModel)
+    assert isinstance(environment_model(PARAMS.dt, "online", tmp_path / "filter.npz",
+                                        "filter"), FilteredLaneModel)
+    with pytest.raises(ValueError, match="learned by the regression learner"):
+        environment_model(PARAMS.dt, "online", tmp_path / "regression.npz", "filter")
+    assert isinstance(environment_model(PARAMS.dt, "online"), FilteredLaneModel)
+    assert isinstance(environment_model(PARAMS.dt, "online", None, "regression"),
+                      LearnedLaneModel)
+    assert environment_model(PARAMS.dt, "off") is None

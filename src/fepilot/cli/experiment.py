@@ -224,7 +224,7 @@ def _adapt(args: argparse.Namespace, vehicle: dict[str, float]) -> int:
         duration=60.0 if args.duration is None else args.duration,
         explore=AdaptSpec.explore if args.explore is None else args.explore,
         vehicle=dataclasses.replace(MISMATCH, **vehicle),
-        preset=args.preset or "full_lap", estimator=args.estimator,
+        preset=args.preset or "full_lap", estimator=args.estimator or "filter",
     )
     report = run_adaptation(spec, args.out or "runs/adapt", figures=args.figures != "none",
                             progress=not args.quiet)

@@ -19,10 +19,11 @@ def add_learning_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env-model", type=Path, default=None, metavar="FILE",
                    help="start from a saved environment-model posterior (env_model.npz, written "
                    "at the end of every learning run and by train-model)")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="filter",
+    p.add_argument("--estimator", choices=ESTIMATORS, default=None,
                    help="how p(x'|x,u) is learned: the joint filter of the latent pose and the "
                    "gains (filter, the default) or the regression of the measured increments "
-                   "(regression); docs/learning.md")
+                   "(regression); an --env-model file is read by the learner that wrote it "
+                   "(docs/learning.md)")
     p.add_argument("--explore", type=float, default=None, metavar="W",
                    help="weight of the exploration term -W * IG(x, u) (expected information "
                    "gain about the model's parameters); default 0")

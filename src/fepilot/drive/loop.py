@@ -88,18 +88,23 @@ _ZERO_REASONS = ("no_pose", "stale_pose", "unknown_pose", "stale_range")
 
 
 def environment_model(dt: float, learn: str = "off", path: str | Path | None = None,
-                      estimator: str = "filter") -> LearnableLaneModel | None:
-    """The environment model a run starts from: the posterior saved at ``path`` (of whichever
-    learner wrote it), a fresh learnable model of ``estimator`` (``learn = "online"``; "filter"
-    or "regression", docs/learning.md), or None (the fixed unicycle of the paper)."""
+                      estimator: str | None = None) -> LearnableLaneModel | None:
+    """The environment model a run starts from: the posterior saved at ``path`` (read by the
+    learner that wrote it; ``estimator``, if given, must be that one), a fresh learnable model
+    of ``estimator`` (``learn = "online"``; "filter", the default, or "regression";
+    docs/learning.md), or None (the fixed unicycle of the paper)."""
     if path is not None and str(path) != "":
         model = load_environment_model(path)
+        if estimator is not None and estimator != model.estimator:
+            raise ValueError(f"environment model {path} was learned by the {model.estimator} "
+                             f"learner, not the {estimator} one: drop --estimator or learn anew")
         if abs(model.config.dt - dt) > 1e-12:
             raise ValueError(f"environment model {path} was learned at dt = {model.config.dt} s, "
                              f"the controller runs at dt = {dt} s")
         return model
     if learn == "online":
-        return make_environment_model(LearnedLaneModelConfig(dt=dt, estimator=estimator))
+        return make_environment_model(LearnedLaneModelConfig(dt=dt,
+                                                             estimator=estimator or "filter"))
     return None
 
 

@@ -51,7 +51,7 @@ class CampaignSpec:
     env_model: str | None = None
     vehicle: dict[str, float] = field(default_factory=dict)
     realtime: float | None = None
-    estimator: str = "filter"
+    estimator: str | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -62,7 +62,7 @@ class CampaignSpec:
             raise ValueError(f"--duration must be positive, got {self.duration}")
         if self.learn not in LEARN_MODES:
             raise ValueError(f"--learn must be one of {LEARN_MODES}, got {self.learn!r}")
-        if self.estimator not in ESTIMATORS:
+        if self.estimator is not None and self.estimator not in ESTIMATORS:
             raise ValueError(f"--estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         if self.realtime is not None and not (math.isfinite(self.realtime)
                                               and self.realtime > 0):

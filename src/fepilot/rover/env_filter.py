@@ -164,6 +164,8 @@ class FilteredLaneModel(LearnableLaneModel):
     last_rejection : str or None
     """
 
+    estimator = "filter"
+
     def __init__(self, config: LearnedLaneModelConfig | None = None) -> None:
         super().__init__(config)
         cfg = self.config

@@ -229,6 +229,8 @@ class LearnableLaneModel(ABC):
     log_w : array (B,)
     """
 
+    #: The learner's name in ``ESTIMATORS`` (what ``LearnedLaneModelConfig.estimator`` builds).
+    estimator: str = ""
     sigma: float
     accepted: int
     rejected: int
@@ -470,6 +472,8 @@ class LearnedLaneModel(LearnableLaneModel):
     last_rejection : str or None
         Why the last observation was refused (None after an accepted one).
     """
+
+    estimator = "regression"
 
     def __init__(
         self, config: LearnedLaneModelConfig | None = None, prior: MNIWPosterior | None = None
