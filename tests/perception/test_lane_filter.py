@@ -257,6 +257,93 @@ def test_segments_beyond_a_quarter_turn_do_not_vote_through_it() -> None:
     assert tab_inf.votes_in_range(sf, np.array([0]), ref=(0.0, 0.0))[3].all()
 
 
+@pytest.mark.parametrize("phi", [0.15, -0.2])
+def test_the_straight_after_a_quarter_turn_votes_phi_and_the_change_point(phi: float) -> None:
+    # a straight entering a right quarter circle lc ahead, the robot at (d, phi); segments on
+    # the edges of the yellow line along the exit straight, which runs across the view
+    k, lc, d = -5.46, 0.12, 0.02
+    R = 1 / abs(k)
+    g = LaneGeometry(other_lane=False)
+    W = g.lane_width
+    rot = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])  # lane -> robot
+    pts, left = [], []
+    for y_e, paint_left in ((0.5 * W, True), (0.5 * W + g.yellow_width, False)):
+        for s in (0.02, 0.06, 0.10, 0.14):
+            # the exit's centre line runs from (lc + R, -R) towards -y; its left is +x
+            ends = np.array([[lc + R + y_e, -R - s], [lc + R + y_e, -R - s - 0.02]])
+            ends = (ends - np.array([0.0, d])) @ rot.T
+            t = ends[1] - ends[0]
+            pts.append(ends)
+            left.append(paint_left != (t[0] < 0))  # the side seen along the forward segment
+    n = len(pts)
+    segs = GroundSegments(np.array(pts), np.full(n, YELLOW), np.array(left), np.ones(n))
+    sf = SegmentFrame.build(segs, g, 2.0, 1.3)
+    assert (np.abs(sf.heading) > 1.3).any() and (sf.weight_any > 0).all()
+    from fepilot.perception.votes import ShapeTable
+    lcs = np.array([lc, lc + 0.04, lc - 0.02])
+    tab = ShapeTable(np.zeros(3), np.full(3, k), lcs, g.curve_angle)
+    v = tab.evaluate(sf, np.arange(3), ref=(d, phi))
+    assert v.on_exit.all() and not v.use.any()  # no (d, phi) vote through the curve
+    np.testing.assert_allclose(v.phi_exit, phi, atol=1e-9)  # any change point: the direction
+    # the residual: how far the hypothesis's exit line is from the segments (the exit runs
+    # along the lane's normal, so a change point moved by dl moves it by dl)
+    np.testing.assert_allclose(np.abs(v.res_exit), np.repeat(np.abs(lcs - lc)[:, None], n, 1),
+                               atol=1e-9)
+    # without a predicted pose nothing is placed on the exit
+    assert not tab.evaluate(sf, np.arange(3)).on_exit.any()
+
+
+def test_the_exit_straight_tells_where_a_hidden_curve_begins() -> None:
+    # approaching a tight right turn, the frame shows only the curve and the straight after
+    # it: the curve alone fixes the pose only up to where it begins (every change point
+    # nearer than the segments explains it by a rotated pose), the exit straight does not
+    k, lc, d, phi = -5.46, 0.12, 0.0, 0.1
+    R = 1 / abs(k)
+    g = LaneGeometry(other_lane=False)
+    W = g.lane_width
+    rot = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])  # lane -> robot
+
+    def edge(s: float, y_e: float) -> np.ndarray:
+        # lane-frame point of the edge y_e at centre-line arc length s (arc, then exit)
+        a = min(s, 0.5 * np.pi * R) / R
+        x, y, h = lc + R * np.sin(a), -R * (1 - np.cos(a)), -a
+        x, y = x + np.cos(h) * max(s - 0.5 * np.pi * R, 0.0), y + np.sin(h) * max(
+            s - 0.5 * np.pi * R, 0.0)
+        return np.array([x - y_e * np.sin(h), y + y_e * np.cos(h)])
+
+    pts, left = [], []
+    for y_e, paint_left in ((0.5 * W, True), (0.5 * W + g.yellow_width, False)):
+        for s in np.r_[np.arange(0.06, 0.26, 0.03), np.arange(0.32, 0.45, 0.03)]:
+            ends = (np.array([edge(s, y_e), edge(s + 0.01, y_e)]) - [0.0, d]) @ rot.T
+            pts.append(ends)
+            left.append(paint_left != (ends[1, 0] < ends[0, 0]))
+    n = len(pts)
+    segs = GroundSegments(np.array(pts), np.full(n, YELLOW), np.array(left), np.full(n, 3.0))
+
+    def posterior(cfg: LaneFilterConfig) -> np.ndarray:
+        f = HistogramLaneFilter(g, cfg)
+        D, P = np.meshgrid(f.d_centres, f.phi_centres, indexing="ij")
+        f.belief = np.exp(-0.5 * (((D - d) / 0.02) ** 2 + ((P - phi) / 0.08) ** 2))
+        f.belief = f.belief / f.belief.sum()
+        f.informed = True
+        sh = f.shapes
+        enter = (sh.k1 == 0.0) & (sh.k2 == k) & (sh.lc <= 0.3)
+        sh.prob = np.where(enter, 1.0, 1e-9)
+        sh.prob = sh.prob / sh.prob.sum()
+        f.update(segs)
+        return np.asarray([sh.prob[enter & (np.abs(sh.lc - x) < 1e-9)].sum()
+                           for x in np.arange(0.02, 0.31, 0.02)])
+
+    lcs = np.arange(0.02, 0.31, 0.02)
+    near = np.abs(lcs - lc) <= 0.021
+    with_exit = posterior(LaneFilterConfig())
+    assert abs(lcs[int(np.argmax(with_exit))] - lc) <= 0.021
+    assert with_exit[near].sum() > 0.8
+    # the same frame without the exit's residuals (a residual scale no distance reaches)
+    blind = posterior(LaneFilterConfig(exit_sigma=100.0))
+    assert blind[near].sum() < 0.5
+
+
 def test_curve_joins_vote_through_an_s_bend() -> None:
     # a left curve under the robot turning into a right curve 0.15 m ahead (an S-bend); the
     # paint edges from the arcs' own parametrization, seen from the robot at (d, phi)

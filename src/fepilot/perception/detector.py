@@ -66,6 +66,10 @@ class DetectorConfig:
     canny_reference : float
         Floor-to-bright contrast (grey levels) at which the ``canny`` thresholds apply as
         given; they scale with the frame's contrast (within 0.35..1.5 x).
+    refine_direction : float
+        Segments take the direction of the grey-level gradient along them (sub-pixel, where a
+        few-pixel segment's own end points are quantized to the pixel grid) when it is within
+        this angle of the end points' direction, rad (0: off).
     """
 
     proc_width: int = 160
@@ -86,6 +90,7 @@ class DetectorConfig:
     contrast_share: float = 0.35
     bright_percentile: float = 99.0
     canny_reference: float = 150.0
+    refine_direction: float = 0.5
 
     def __post_init__(self) -> None:
         if not (16 <= self.proc_width <= 4096 and 16 <= self.proc_height <= 4096):
@@ -217,8 +222,8 @@ class LineDetector:
         cv2.bitwise_and(cv2.inRange(hsv, lo_w, self._hi_w), self._roi8, dst=white)
         cv2.bitwise_and(cv2.inRange(hsv, lo_y, self._hi_y), self._roi8, dst=yellow)
         scale = min(max(spread / c.canny_reference, 0.35), 1.5)  # edges follow the contrast
-        edges = np.asarray(cv2.Canny(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY),
-                                     c.canny[0] * scale, c.canny[1] * scale), np.uint8)
+        grey = np.asarray(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), np.uint8)
+        edges = np.asarray(cv2.Canny(grey, c.canny[0] * scale, c.canny[1] * scale), np.uint8)
         self.masks = {"white": white, "yellow": yellow, "edges": edges}
         pts_l, col_l = [], []
         for code in (WHITE, YELLOW):
@@ -232,9 +237,39 @@ class LineDetector:
             return Segments.empty()
         points = np.concatenate(pts_l).astype(np.float64)
         color = np.concatenate(col_l)
+        if c.refine_direction > 0:
+            points = self._refine(points, grey)
         side = self._paint_side(points, color, masks)
         points[..., 1] += self.row0  # band -> full processing image
         return Segments(points, color, side)
+
+    def _refine(self, pts: NDArray[np.float64], grey: NDArray[np.uint8]) -> NDArray[np.float64]:
+        """Turn each segment (N, 2, 2) about its middle to the edge direction of the grey-level
+        structure tensor summed over 3 x 3 windows at five points along it, keeping its length,
+        where that is within ``refine_direction`` of its own direction."""
+        h, w = grey.shape
+        gx, gy = cv2.spatialGradient(grey)  # Sobel d/du, d/dv
+        # five sample points along each segment, kept one pixel inside the image, and their
+        # 3 x 3 windows as flat indices (N, 45)
+        q = pts[:, :1] + _ALONG * (pts[:, 1:] - pts[:, :1])
+        qu = np.clip(np.rint(q[..., 0]), 1, max(w - 2, 1)).astype(np.intp)
+        qv = np.clip(np.rint(q[..., 1]), 1, max(h - 2, 1)).astype(np.intp)
+        idx = ((qv * w + qu)[..., None] + (_WIN[1] * w + _WIN[0])).reshape(len(pts), -1)
+        ex, ey = gx.ravel()[idx].astype(np.float64), gy.ravel()[idx].astype(np.float64)
+        # the structure tensor of each segment: sums of gu^2, gu gv, gv^2
+        jxx, jxy, jyy = (ex * ex).sum(axis=1), (ex * ey).sum(axis=1), (ey * ey).sum(axis=1)
+        # the gradient's direction is 0.5 atan2(2 Jxy, Jxx - Jyy); the edge runs across it
+        edge = 0.5 * np.arctan2(2.0 * jxy, jxx - jyy) + 0.5 * np.pi
+        t = pts[:, 1] - pts[:, 0]
+        own = np.arctan2(t[:, 1], t[:, 0])
+        turn = edge - own
+        turn -= np.pi * np.rint(turn / np.pi)  # the nearest edge direction (modulo pi)
+        ok = (np.abs(turn) <= self.config.refine_direction) & (jxx + jyy > 0)
+        ang = own + np.where(ok, turn, 0.0)
+        half = 0.5 * np.hypot(t[:, 0], t[:, 1])[:, None] * np.stack([np.cos(ang), np.sin(ang)],
+                                                                  axis=1)
+        mid = 0.5 * (pts[:, 0] + pts[:, 1])
+        return np.stack([mid - half, mid + half], axis=1)
 
     def _balance(self, small: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """Grey-world white balance on the floor region: each channel scaled so that its
@@ -271,6 +306,11 @@ class LineDetector:
                     np.clip(q[:, 0], 0, w - 1)] > 0
         n = len(mid)
         return hit[:n].astype(np.float64) - hit[n:]  # +1, -1 or 0 (ambiguous)
+
+
+#: pixel offsets (du, dv) of a 3 x 3 window, and the sample points' places along a segment
+_WIN = (np.tile(np.arange(-1, 2), 3), np.repeat(np.arange(-1, 2), 3))
+_ALONG = np.linspace(0.0, 1.0, 5)[None, :, None]
 
 
 def _hist_percentile(hist: NDArray[Any], q: float) -> float:

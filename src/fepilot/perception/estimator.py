@@ -91,8 +91,8 @@ class LanePoseEstimator:
                              np.arange(c.proc_height, dtype=np.float64))
         g, ok = self._cal.image_to_ground(self._to_frame(np.column_stack([uu.ravel(),
                                                                            vv.ravel()])))
-        #: floor point (robot frame) and validity of every processing pixel: segment end
-        #: points are whole processing pixels, so projecting them is a table look-up
+        #: floor point (robot frame) and validity of every processing pixel: projecting a
+        #: segment's end points is a bilinear look-up in this table
         self._ground = g.reshape(c.proc_height, c.proc_width, 2)
         self._ground_ok = ok.reshape(c.proc_height, c.proc_width).copy()
         self._orient = self._orientation(g.reshape(c.proc_height, c.proc_width, 2), ok)
@@ -117,6 +117,21 @@ class LanePoseEstimator:
         return np.column_stack([(uv[:, 0] + 0.5) * self._sx - 0.5,
                                 (uv[:, 1] + 0.5) * self._sy - 0.5])
 
+    def _lookup(self, p: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Floor points of processing-image points (N, 2, 2) inside the image, interpolated
+        bilinearly in the per-pixel table (exact at whole pixels), and whether both ends of
+        each segment see the floor (all four neighbouring pixels)."""
+        h, w = self._ground_ok.shape
+        u0 = np.minimum(np.floor(p[..., 0]), max(w - 2, 0)).astype(np.int64)
+        v0 = np.minimum(np.floor(p[..., 1]), max(h - 2, 0)).astype(np.int64)
+        fu, fv = (p[..., 0] - u0)[..., None], (p[..., 1] - v0)[..., None]
+        u1, v1 = np.minimum(u0 + 1, w - 1), np.minimum(v0 + 1, h - 1)
+        G, ok = self._ground, self._ground_ok
+        g = (1 - fv) * ((1 - fu) * G[v0, u0] + fu * G[v0, u1]) + \
+            fv * ((1 - fu) * G[v1, u0] + fu * G[v1, u1])
+        inside = ok[v0, u0] & ok[v0, u1] & ok[v1, u0] & ok[v1, u1]
+        return g, inside.all(axis=1)
+
     def project(self, segs: Segments) -> GroundSegments:
         """Detected segments -> floor segments in the robot frame (vectorized)."""
         n = len(segs)
@@ -124,12 +139,10 @@ class LanePoseEstimator:
             return GroundSegments(np.zeros((0, 2, 2)), np.zeros(0, np.int64),
                                   np.zeros(0, bool), np.zeros(0))
         p = segs.points
-        ui, vi = np.rint(p[..., 0]).astype(np.int64), np.rint(p[..., 1]).astype(np.int64)
         h, w = self._ground_ok.shape
-        if (np.array_equal(p[..., 0], ui) and np.array_equal(p[..., 1], vi)
-                and ui.min() >= 0 and vi.min() >= 0 and ui.max() < w and vi.max() < h):
-            g = self._ground[vi, ui]  # (N, 2, 2): whole pixels, the table of ``_prepare``
-            valid = self._ground_ok[vi[:, 0], ui[:, 0]] & self._ground_ok[vi[:, 1], ui[:, 1]]
+        if p[..., 0].min() >= 0 and p[..., 1].min() >= 0 and p[..., 0].max() <= w - 1 \
+                and p[..., 1].max() <= h - 1:
+            g, valid = self._lookup(p)  # the table of ``_prepare``
         else:
             gg, ok = self._cal.image_to_ground(self._to_frame(p.reshape(-1, 2)))
             g, valid = gg.reshape(n, 2, 2), ok.reshape(n, 2).all(axis=1)

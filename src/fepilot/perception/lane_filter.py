@@ -133,6 +133,7 @@ class LaneFilterConfig:
     free_rate_d: float = 0.1
     free_rate_phi: float = 1.5
     frame_dt: float = 0.05
+    exit_sigma: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("d_range", "phi_range"):
@@ -324,11 +325,12 @@ class HistogramLaneFilter:
         total_w = float(sf.weight.sum())
         if total_w < c.min_votes:
             return self._blind()
-        sf = sf.select(sf.weight > 0)  # segments that do not vote need no votes
+        sf = sf.select(sf.weight_any > 0)  # segments that do not vote need no votes
         sh = self.shapes
         idx = sh.candidates(c.shape_prune, c.shape_coarse)
         mode = self.estimate()
-        d, phi, ok, use = self._table.votes_in_range(sf, idx, (mode.d, mode.phi))
+        v = self._table.evaluate(sf, idx, (mode.d, mode.phi))
+        d, phi, ok, use = v.d, v.phi, v.ok, v.use
         if self.informed:
             # evidence of each shape: how well its votes agree with the predicted belief
             # (smoothed by the vote kernel); outliers are floored (robust mean log-likelihood
@@ -337,9 +339,21 @@ class HistogramLaneFilter:
             b *= 1.0 / max(float(b.max()), 1e-300)
             like = np.log(c.shape_floor + ok * self._lookup(b, d, phi))
             wu = use * sf.weight  # (E, N)
-            ll = c.shape_gain * (like * wu).sum(axis=1) / np.maximum(wu.sum(axis=1),
-                                                                      1e-9 * total_w)
+            den = wu.sum(axis=1)
+            ll = c.shape_gain * (like * wu).sum(axis=1) / np.maximum(den, 1e-9 * total_w)
             ll = self._tie_hidden(sf, idx, ll, (mode.d, mode.phi))
+            if v.on_exit.any():
+                # votes through the straight after an entered curve: phi against the
+                # belief's profile over d, the residual against where the hypothesis puts
+                # the line; they join the (tied) mean of the other votes, but the tie does
+                # not apply to them (they tell where the change point is)
+                wx = v.on_exit * sf.weight_any
+                gx = np.exp(-0.5 * np.square(v.res_exit / c.exit_sigma))
+                bx = np.interp(v.phi_exit, self.phi_centres, b.max(axis=0), left=0.0,
+                               right=0.0)
+                num_x = (np.log(c.shape_floor + bx * gx) * wx).sum(axis=1)
+                den_x = wx.sum(axis=1)
+                ll = (den * ll + c.shape_gain * num_x) / np.maximum(den + den_x, 1e-9 * total_w)
             k = sh.update(idx, ll)
             # the pose evidence marginalized over the shape: the vote histograms of the
             # probable hypotheses, mixed by their posterior (votes every hypothesis agrees on,

@@ -217,6 +217,13 @@ class SegmentFrame:
     offset : array (N,)
         ``y_e - n . m``: the lateral position of the robot relative to a straight edge through
         the segment, measured along the segment's normal, m.
+    weight_any : array (N,)
+        As ``weight`` at any heading: the weights of the votes through the straight after a
+        quarter turn, which runs across the view (``ShapeTable.evaluate``), where a segment
+        across the robot's heading lies along the line, not on a dash end.
+    offset_rev : array (N,)
+        ``offset`` for the segment running backwards along its line (normal and paint side
+        reversed: y_e of the other edge + n . m).
     """
 
     m: FloatArray
@@ -225,6 +232,8 @@ class SegmentFrame:
     y_e: FloatArray
     weight: FloatArray
     offset: FloatArray
+    weight_any: FloatArray
+    offset_rev: FloatArray
 
     @classmethod
     def build(cls, segs: GroundSegments, geometry: LaneGeometry, range_max: float,
@@ -247,18 +256,54 @@ class SegmentFrame:
                                                               1e-12))[:, None]
         n = np.stack([-t[:, 1], t[:, 0]], axis=1)  # left normal
         m = 0.5 * (p + q)
-        y_e = geometry.edge_offsets()[segs.color, segs.paint_left.astype(np.int64)]
+        edges = geometry.edge_offsets()
+        side = segs.paint_left.astype(np.int64)
+        y_e, y_rev = edges[segs.color, side], edges[segs.color, 1 - side]
         heading = np.arctan2(t[:, 1], t[:, 0])
         r = np.hypot(m[:, 0], m[:, 1])
-        w = segs.weight * (np.abs(heading) <= max_heading) * (r <= range_max)
+        w_any = segs.weight * (r <= range_max)
         if math.isfinite(range_scale):
-            w = w * np.exp(-r / range_scale)
-        return cls(m, n, heading, y_e, w, y_e - (n[:, 0] * m[:, 0] + n[:, 1] * m[:, 1]))
+            w_any = w_any * np.exp(-r / range_scale)
+        nm = n[:, 0] * m[:, 0] + n[:, 1] * m[:, 1]
+        return cls(m, n, heading, y_e, w_any * (np.abs(heading) <= max_heading), y_e - nm,
+                   w_any, y_rev + nm)
 
     def select(self, keep: NDArray[np.bool_]) -> SegmentFrame:
         """The segments where ``keep`` (N,) is true."""
         return SegmentFrame(self.m[keep], self.n[keep], self.heading[keep], self.y_e[keep],
-                            self.weight[keep], self.offset[keep])
+                            self.weight[keep], self.offset[keep], self.weight_any[keep],
+                            self.offset_rev[keep])
+
+
+@dataclass(frozen=True)
+class HypothesisVotes:
+    """The votes of a frame's segments under a set of shape hypotheses, all (E, N).
+
+    Attributes
+    ----------
+    d, phi : array
+        The (d, phi) vote of each segment through the piece it lies on.
+    ok : array bool
+        Whether that vote exists (an arc the segment cannot lie on: no).
+    use : array bool
+        Whether the hypothesis speaks about the segment through a (d, phi) vote: False beyond
+        the end of an entered curve.
+    phi_exit, res_exit : array
+        The votes through the straight after an entered curve (``on_exit``), which runs
+        across the view: its direction fixes phi, and where the line lies tests the
+        hypothesis's change point, not d (``res_exit``: the line's distance from where the
+        hypothesis puts it, m).
+    on_exit : array bool
+        Whether the segment lies on that straight (it then votes at any heading).
+    """
+
+    d: FloatArray
+    phi: FloatArray
+    ok: NDArray[np.bool_]
+    use: NDArray[np.bool_]
+    phi_exit: FloatArray
+    res_exit: FloatArray
+    on_exit: NDArray[np.bool_]
 
 
 class ShapeTable:
@@ -268,8 +313,12 @@ class ShapeTable:
 
     Rows 0..U-1 of the piece table are the distinct first pieces (starting at the robot's foot
     point, heading 0), rows U + h the second piece of hypothesis h (starting at the change
-    point). A straight piece votes through ``a`` = nu . P0 and cos h0, an arc through its
-    edge circle's centre C, 1 / k and sign(k).
+    point), rows U + H + h the straight after the curve hypothesis h enters (``curve_angle``
+    after its change point; only for hypotheses whose second piece is a curve). A straight
+    piece votes through ``a`` = nu . P0 and cos h0, an arc through its edge circle's centre
+    C, 1 / k and sign(k). The straight after a quarter turn runs across the view: there a
+    segment's offset says where the line lies along the lane, not d, so it votes phi and a
+    residual instead (``evaluate``).
     """
 
     def __init__(self, k1: FloatArray, k2: FloatArray, lc: FloatArray,
@@ -277,7 +326,7 @@ class ShapeTable:
         self.k1, self.k2, self.lc = (np.asarray(a, np.float64) for a in (k1, k2, lc))
         self.curve_angle = float(curve_angle)
         self.pieces, self.first = np.unique(self.k1, return_inverse=True)
-        U = len(self.pieces)
+        U, H = len(self.pieces), len(self.k1)
         self.change = np.isfinite(self.lc)
         # the second piece starts where the first ends, at arc length lc along the centre line
         lcf = np.where(self.change, self.lc, 0.0)
@@ -285,9 +334,19 @@ class ShapeTable:
         h0 = self.k1 * lcf
         p0x = np.where(self.k1 == 0.0, lcf, np.sin(h0) / k1s)
         p0y = np.where(self.k1 == 0.0, 0.0, (1.0 - np.cos(h0)) / k1s)
-        k = np.concatenate([self.pieces, np.where(self.change, self.k2, 0.0)])
-        h0 = np.concatenate([np.zeros(U), h0])
-        p0x, p0y = np.concatenate([np.zeros(U), p0x]), np.concatenate([np.zeros(U), p0y])
+        k2c = np.where(self.change, self.k2, 0.0)
+        # the third piece: the straight where an entered curve ends, curve_angle further on
+        # (rotating P0 about the curve's centre C = P0 + nu / k2)
+        self.exits = self.change & (k2c != 0.0) & math.isfinite(self.curve_angle)
+        k2s = np.where(k2c == 0.0, 1.0, k2c)
+        turn = np.where(self.exits, np.sign(k2s) * min(self.curve_angle, 2 * math.pi), 0.0)
+        ccx, ccy = p0x - np.sin(h0) / k2s, p0y + np.cos(h0) / k2s
+        ct, st = np.cos(turn), np.sin(turn)
+        p1x = ccx + ct * (p0x - ccx) - st * (p0y - ccy)
+        p1y = ccy + st * (p0x - ccx) + ct * (p0y - ccy)
+        k = np.concatenate([self.pieces, k2c, np.zeros(H)])
+        h0 = np.concatenate([np.zeros(U), h0, h0 + turn])
+        p0x, p0y = np.concatenate([np.zeros(U), p0x, p1x]), np.concatenate([np.zeros(U), p0y, p1y])
         self.line = k == 0.0
         ks = np.where(self.line, 1.0, k)
         nux, nuy = -np.sin(h0), np.cos(h0)  # the piece's left normal at its start
@@ -316,16 +375,29 @@ class ShapeTable:
                        ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
         """As ``votes``, plus ``use`` (E, N): False for the segments that lie beyond the end
         of the curve a hypothesis enters (``curve_angle`` after its change point, seen from
-        ``ref``): the hypothesis says nothing about them, so they count neither for nor
-        against it."""
-        U = len(self.pieces)
+        ``ref``): they do not vote (d, phi) (``evaluate`` gives their votes through the
+        straight after the curve)."""
+        v = self.evaluate(sf, idx, ref)
+        return v.d, v.phi, v.ok, v.use
+
+    def evaluate(self, sf: SegmentFrame, idx: NDArray[np.int64],
+                 ref: tuple[float, float] | None = None) -> HypothesisVotes:
+        """All votes of the segments under hypotheses ``idx`` (E,) (see ``HypothesisVotes``).
+
+        The straight after an entered curve is used only with ``ref`` (a segment is placed on
+        it from the predicted pose).
+        """
+        U, H = len(self.pieces), len(self.k1)
         d1u, phi1u, ok1u = self._eval(sf, np.arange(U))
         rows = self.first[idx]
         d, phi, ok = d1u[rows], phi1u[rows], ok1u[rows]
         use = np.ones(d.shape, bool)
+        on_x = np.zeros(d.shape, bool)
+        phi_x, res_x = np.zeros(d.shape), np.zeros(d.shape)
+        out = HypothesisVotes(d, phi, ok, use, phi_x, res_x, on_x)
         pos = np.flatnonzero(self.change[idx])
         if len(pos) == 0:
-            return d, phi, ok, use
+            return out
         h = idx[pos]
         d2, phi2, ok2 = self._eval(sf, U + h)
         if ref is None:
@@ -351,9 +423,29 @@ class ShapeTable:
                 vx, vy = qx - cx, qy - cy
                 turned = np.arctan2(v0x * vy - v0y * vx, v0x * vx + v0y * vy) * \
                     self.sign_k[r][:, None]
-                beyond = ~on1[enter] & (turned > self.curve_angle)
-                use[pos[enter]] = ~beyond
-        return d, phi, ok, use
+                e = pos[enter]
+                on_x[e] = ~on1[enter] & (turned > self.curve_angle)
+                phi_x[e], res_x[e] = self._exit(sf, U + H + h[enter], ref[0])
+                use[e] &= ~on_x[e]
+        return out
+
+    def _exit(self, sf: SegmentFrame, rows: NDArray[np.int64], d_ref: float
+              ) -> tuple[FloatArray, FloatArray]:
+        """(phi, residual), (R, N), of the segments on the exit straights ``rows``.
+
+        A segment is only known up to its direction's sign: phi = h0 - heading modulo pi (|phi|
+        < pi / 2), and when that reverses the segment along the piece its normal and paint
+        side reverse too (``SegmentFrame.offset_rev``). The edge nu . X = a + y_e then reads
+        cos(h0) d = a + offset, and its residual at d_ref is the line's distance from where
+        the hypothesis puts it (for a quarter turn, cos h0 = 0: d does not enter).
+        """
+        s = self.h0[rows][:, None] - sf.heading
+        turns = np.rint(s / np.pi)
+        phi = s - np.pi * turns  # modulo pi
+        rev = turns % 2 != 0  # the segment runs backwards along the piece
+        offset = np.where(rev, sf.offset_rev, sf.offset)
+        res = self.a[rows][:, None] + offset - np.cos(self.h0[rows])[:, None] * d_ref
+        return phi, res
 
     def _eval(self, sf: SegmentFrame, rows: NDArray[np.int64]
               ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
