@@ -52,6 +52,23 @@ def test_projection_table_matches_the_calibration() -> None:
     np.testing.assert_array_equal(ground.paint_left, left)
 
 
+def test_sub_pixel_end_points_interpolate_the_calibration() -> None:
+    # refined segments have sub-pixel end points: the table is interpolated bilinearly; the
+    # floor map is smooth, so within the floor in range that is within a millimetre
+    cam = Camera()
+    est = LanePoseEstimator(cam.calibration)
+    est.process(np.zeros((480, 640, 3), np.uint8))
+    rng = np.random.default_rng(1)
+    pts = np.stack([rng.uniform(10, 150, (30, 2)), rng.uniform(80, 118, (30, 2))], axis=-1)
+    ground = est.project(Segments(pts, np.full(30, WHITE), np.ones(30)))
+    g, ok = cam.calibration.image_to_ground((pts.reshape(-1, 2) + 0.5) * 4.0 - 0.5)
+    assert ok.all() and (ground.weight > 0).all()
+    near = np.hypot(g[:, 0], g[:, 1]) <= 0.6
+    assert near.sum() >= 30
+    err = np.abs(ground.points.reshape(-1, 2) - g)[near]
+    assert err.max() < 1e-3
+
+
 def _paint_masks(cam: Camera, tr: Track, pose: tuple[float, float, float],
                  est: LanePoseEstimator) -> tuple[np.ndarray, np.ndarray]:
     """Where white and yellow paint truly are in the processing band: the clean render's
@@ -83,3 +100,37 @@ def test_masks_follow_colour_casts_and_exposure(gains: tuple[float, float, float
         iou = (mask & truth).sum() / max((mask | truth).sum(), 1)
         assert iou > 0.6, (gains, iou)
     assert (m["white"] > 0)[true_y].mean() <= 0.2  # yellow paint is not taken for white
+
+
+def test_short_segments_take_the_direction_of_the_painted_edge() -> None:
+    # short white dashes at a known slant on grey (drawn 8x larger and area-averaged, so the
+    # edges are anti-aliased as a camera's): a few-pixel Hough segment's end points are
+    # quantized to the pixel grid, its gradient direction is not
+    from fepilot.perception.detector import DetectorConfig, LineDetector
+
+    angle = 0.12  # rad from the image's rows
+    big = np.full((120 * 8, 160 * 8, 3), 90, np.uint8)
+    c, s = np.cos(angle), np.sin(angle)
+    for cx in range(20, 150, 16):
+        for cy in (30, 60, 90):
+            corners = np.array([[-3.0, -1.5], [3.0, -1.5], [3.0, 1.5], [-3.0, 1.5]]) @ \
+                np.array([[c, s], [-s, c]])
+            poly = np.rint((corners + [cx, cy]) * 8).astype(np.int32)
+            cv2.fillPoly(big, [poly], (235, 235, 235), cv2.LINE_AA)
+    small = cv2.resize(big, (160, 120), interpolation=cv2.INTER_AREA)
+
+    def errors(cfg: DetectorConfig) -> np.ndarray:
+        segs = LineDetector(cfg).detect(small)
+        keep = segs.color == WHITE
+        t = segs.points[keep, 1] - segs.points[keep, 0]
+        along = np.abs(np.cos(np.arctan2(t[:, 1], t[:, 0]) - angle)) > 0.9  # long sides only
+        err = np.arctan2(t[:, 1], t[:, 0]) - angle
+        err -= np.pi * np.rint(err / np.pi)
+        return np.abs(err[along])
+
+    refined, raw = errors(DetectorConfig()), errors(DetectorConfig(refine_direction=0.0))
+    assert len(refined) >= 20 and len(raw) >= 20
+    # the raw segments run along the pixel rows (the full 0.12 rad off); the refined ones
+    # follow the edge but for the dash corners inside their end windows
+    assert np.median(raw) > 0.1
+    assert np.median(refined) < 0.4 * np.median(raw)

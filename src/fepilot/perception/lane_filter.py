@@ -341,7 +341,7 @@ class HistogramLaneFilter:
             wu = use * sf.weight  # (E, N)
             den = wu.sum(axis=1)
             ll = c.shape_gain * (like * wu).sum(axis=1) / np.maximum(den, 1e-9 * total_w)
-            ll = self._tie_hidden(sf, idx, ll, (mode.d, mode.phi))
+            ll = self._tie_hidden(sf, idx, ll, (mode.d, mode.phi), v.on_exit.any(axis=1))
             if v.on_exit.any():
                 # votes through the straight after an entered curve: phi against the
                 # belief's profile over d, the residual against where the hypothesis puts
@@ -388,7 +388,7 @@ class HistogramLaneFilter:
         return total
 
     def _tie_hidden(self, sf: SegmentFrame, idx: NDArray[np.int64], ll: FloatArray,
-                    ref: tuple[float, float]) -> FloatArray:
+                    ref: tuple[float, float], exit_seen: NDArray[np.bool_]) -> FloatArray:
         """Tie the evidence of hypotheses whose change point lies nearer than every segment.
 
         Such a hypothesis puts all of the frame's segments on its second piece: its votes
@@ -396,7 +396,10 @@ class HistogramLaneFilter:
         where its change point is (an agreement with the belief would only echo the
         hypothesis the belief was built with). Each gets the best evidence of its group (the
         pure piece it becomes, and the other hidden change points leading to it): where the
-        change point lies is left to the motion model.
+        change point lies is left to the motion model. When the straight after an entered
+        curve is in view for a hidden change point, the frame does tell where the curve
+        begins (its residuals, added by ``update``): the pure piece of that group then keeps
+        its own evidence (it would otherwise take the best of hypotheses it contradicts).
 
         Parameters
         ----------
@@ -408,6 +411,8 @@ class HistogramLaneFilter:
             Their log-likelihoods.
         ref : (float, float)
             The predicted pose (d, phi) the segments are placed along the lane from.
+        exit_seen : array (E,) bool
+            Whether segments lie on the straight after the curve a hypothesis enters.
 
         Returns
         -------
@@ -416,13 +421,18 @@ class HistogramLaneFilter:
         """
         sh, table = self.shapes, self._table
         ku = table.pieces[:, None]
-        along = arc_position(np.full_like(ku, ref[0]), np.full_like(ku, ref[1]), sf.m, ku)
+        m = sf.m[sf.weight > 0]  # the segments that vote (d, phi)
+        if len(m) == 0:
+            return ll
+        along = arc_position(np.full_like(ku, ref[0]), np.full_like(ku, ref[1]), m, ku)
         nearest = along.min(axis=1)[table.first[idx]]  # (E,): the nearest segment, each k1
         hidden = sh.lc[idx] < nearest  # pure pieces: lc = inf, never hidden
         if not hidden.any():
             return ll
         group = sh.settled[idx]
-        members = hidden | ~np.isfinite(sh.lc[idx])
+        told = np.zeros(sh.K, bool)  # groups whose change point the exit straight tells
+        told[group[hidden & exit_seen]] = True
+        members = hidden | (~np.isfinite(sh.lc[idx]) & ~told[group])
         best = np.full(sh.K, -np.inf)
         np.maximum.at(best, group[members], ll[members])
         out = ll.copy()
