@@ -115,7 +115,7 @@ def test_short_segments_take_the_direction_of_the_painted_edge() -> None:
         for cy in (30, 60, 90):
             corners = np.array([[-3.0, -1.5], [3.0, -1.5], [3.0, 1.5], [-3.0, 1.5]]) @ \
                 np.array([[c, s], [-s, c]])
-            poly = np.rint((corners + [cx, cy]) * 8).astype(np.int32)
+            poly = np.rint((corners + np.array([cx, cy])) * 8).astype(np.int32)
             cv2.fillPoly(big, [poly], (235, 235, 235), cv2.LINE_AA)
     small = cv2.resize(big, (160, 120), interpolation=cv2.INTER_AREA)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -94,6 +95,7 @@ class LanePoseEstimator:
         #: floor point (robot frame) and validity of every processing pixel: projecting a
         #: segment's end points is a bilinear look-up in this table
         self._ground = g.reshape(c.proc_height, c.proc_width, 2)
+        self._ground32 = self._ground.astype(np.float32)
         self._ground_ok = ok.reshape(c.proc_height, c.proc_width).copy()
         self._orient = self._orientation(g.reshape(c.proc_height, c.proc_width, 2), ok)
         reach = self.filter.config.range_max + 0.1
@@ -119,18 +121,16 @@ class LanePoseEstimator:
 
     def _lookup(self, p: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
         """Floor points of processing-image points (N, 2, 2) inside the image, interpolated
-        bilinearly in the per-pixel table (exact at whole pixels), and whether both ends of
-        each segment see the floor (all four neighbouring pixels)."""
-        h, w = self._ground_ok.shape
-        u0 = np.minimum(np.floor(p[..., 0]), max(w - 2, 0)).astype(np.int64)
-        v0 = np.minimum(np.floor(p[..., 1]), max(h - 2, 0)).astype(np.int64)
-        fu, fv = (p[..., 0] - u0)[..., None], (p[..., 1] - v0)[..., None]
-        u1, v1 = np.minimum(u0 + 1, w - 1), np.minimum(v0 + 1, h - 1)
-        G, ok = self._ground, self._ground_ok
-        g = (1 - fv) * ((1 - fu) * G[v0, u0] + fu * G[v0, u1]) + \
-            fv * ((1 - fu) * G[v1, u0] + fu * G[v1, u1])
-        inside = ok[v0, u0] & ok[v0, u1] & ok[v1, u0] & ok[v1, u1]
-        return g, inside.all(axis=1)
+        bilinearly in the per-pixel table (``cv2.remap``), and whether both ends of each
+        segment see the floor (at their nearest pixels)."""
+        n = len(p)
+        mu = p[..., 0].reshape(-1, 1).astype(np.float32)
+        mv = p[..., 1].reshape(-1, 1).astype(np.float32)
+        g = cv2.remap(self._ground32, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        ui = np.rint(p[..., 0]).astype(np.intp)
+        vi = np.rint(p[..., 1]).astype(np.intp)
+        return (np.asarray(g, np.float64).reshape(n, 2, 2),
+                self._ground_ok[vi, ui].all(axis=1))
 
     def project(self, segs: Segments) -> GroundSegments:
         """Detected segments -> floor segments in the robot frame (vectorized)."""
