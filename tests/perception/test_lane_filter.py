@@ -385,3 +385,25 @@ def test_curve_joins_vote_through_an_s_bend() -> None:
     assert np.max(np.abs(pv[1] - phi)) > 0.05  # the pure left curve does not explain them
     f = HistogramLaneFilter(g)
     assert f.shapes.H == len(f.shapes.k1) == 3 + 6 * f.shapes.L
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5])
+def test_a_command_spreads_the_belief_by_its_share(share: float) -> None:
+    # a point belief moved by a turn command: the heading's spread is the process noise
+    # and share x |omega dt| added in quadrature (the variances of independent Gaussians add)
+    f = HistogramLaneFilter(config=LaneFilterConfig(command_share=share))
+    b = np.zeros_like(f.belief)
+    i, j = int(np.argmin(np.abs(f.d_centres))), int(np.argmin(np.abs(f.phi_centres)))
+    b[i, j] = 1.0
+    f.belief = b
+    f.informed = True
+    omega, dt = 2.0, 0.2
+    f.predict(dt, 0.0, omega)
+    marg = f.belief.sum(axis=0)
+    mean = float((marg * f.phi_centres).sum())
+    std = float(np.sqrt((marg * (f.phi_centres - mean) ** 2).sum()))
+    c = f.config
+    expected = np.hypot(c.sigma_phi, share * omega * dt)
+    assert mean == pytest.approx(f.phi_centres[j] + omega * dt, abs=0.01)
+    # the grid adds its own variance: the bilinear shift and a cell's width (delta^2 / 12)
+    assert std == pytest.approx(np.sqrt(expected**2 + c.delta_phi**2 / 12), rel=0.15)

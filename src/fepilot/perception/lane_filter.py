@@ -103,6 +103,12 @@ class LaneFilterConfig:
         m/s and rad/s: the belief spreads by ``rate x dt`` per frame.
     frame_dt : float
         Frame period assumed when ``process`` is given no time step at all, s.
+    exit_sigma : float
+        Residual scale of the votes through the straight after an entered curve, m.
+    command_share : float
+        Standard deviation of the executed motion relative to the command given to
+        ``predict`` (a robot's gains, delays and lags): the process noise grows by this share
+        of each move.
     """
 
     d_range: tuple[float, float] = (-0.25, 0.35)
@@ -134,6 +140,7 @@ class LaneFilterConfig:
     free_rate_phi: float = 1.5
     frame_dt: float = 0.05
     exit_sigma: float = 0.01
+    command_share: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("d_range", "phi_range"):
@@ -141,13 +148,13 @@ class LaneFilterConfig:
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                 raise ValueError(f"LaneFilterConfig.{name} must be (lo, hi) with lo < hi")
         for name in ("delta_d", "delta_phi", "range_max", "max_segment_heading", "min_votes",
-                     "change_step", "range_scale", "shape_floor", "frame_dt"):
+                     "change_step", "range_scale", "shape_floor", "frame_dt", "exit_sigma"):
             v = getattr(self, name)
             if not (not math.isnan(v) and v > 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be positive, got {v!r}")
         for name in ("sigma_d", "sigma_phi", "vote_floor", "change_max", "change_rate",
                      "shape_blur", "shape_gain", "shape_prune", "free_speed", "free_speed_sigma",
-                     "free_rate_d", "free_rate_phi"):
+                     "free_rate_d", "free_rate_phi", "command_share"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LaneFilterConfig.{name} must be >= 0, got {v!r}")
@@ -242,13 +249,25 @@ class HistogramLaneFilter:
         """Move the belief by the unicycle model over ``dt`` and add process noise.
 
         d' = d + v sin(phi) dt, phi' = phi + (omega - v kappa) dt (kappa: the current piece);
-        change points ahead come v cos(phi) dt closer.
+        change points ahead come v cos(phi) dt closer. The command is what the robot was told,
+        not what it did (gains, delays, lags): the executed speed and turn rate are taken as
+        the command times 1 + e, e ~ N(0, ``command_share``^2), which adds
+        command_share x |the move| to the process noise of each.
         """
         if not all(math.isfinite(a) for a in (dt, v, omega)) or dt < 0:
             raise ValueError("predict: dt, v and omega must be finite, dt >= 0")
+        c = self.config
         phi_mode = self.estimate().phi
-        self._move(dt, v, (omega - v * self.curvature) * dt, self._k_noise)
-        self.shapes.predict(v * math.cos(phi_mode) * dt)  # progress along the lane
+        kernels = self._k_noise
+        if c.command_share > 0:
+            sd = math.hypot(c.sigma_d, c.command_share * v * math.sin(phi_mode) * dt)
+            sp = math.hypot(c.sigma_phi, c.command_share * math.hypot(omega, v * self.curvature)
+                            * dt)
+            kernels = (_gauss_kernel(max(sp / c.delta_phi, 1e-3)),
+                       _gauss_kernel(max(sd / c.delta_d, 1e-3)))
+        self._move(dt, v, (omega - v * self.curvature) * dt, kernels)
+        # progress along the lane
+        self.shapes.predict(v * math.cos(phi_mode) * dt, c.command_share * abs(v) * dt)
 
     def diffuse(self, dt: float) -> None:
         """Move the belief over ``dt`` when the motion is unknown (a plain video).
