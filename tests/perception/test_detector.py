@@ -6,6 +6,7 @@ import pytest
 
 from fepilot.perception.detector import WHITE, Segments
 from fepilot.perception.estimator import LanePoseEstimator
+from fepilot.perception.votes import GroundSegments
 from fepilot.sim.camera import Camera, Effects
 from fepilot.sim.track import Track
 
@@ -24,18 +25,23 @@ def test_shrink_is_the_area_average() -> None:
     assert np.abs(small.astype(int) - direct).max() <= 1
 
 
-def test_projection_table_matches_the_calibration() -> None:
+def _projected(pts: np.ndarray) -> tuple[Camera, GroundSegments, np.ndarray]:
+    """Processing-image segments (N, 2, 2) projected by the estimator, and (independent)
+    each end point's frame pixel centre through the calibration."""
     cam = Camera()
     est = LanePoseEstimator(cam.calibration)
     est.process(np.zeros((480, 640, 3), np.uint8))
+    ground = est.project(Segments(pts.astype(np.float64), np.full(len(pts), WHITE),
+                                  np.ones(len(pts))))
+    g, ok = cam.calibration.image_to_ground((pts.reshape(-1, 2) + 0.5) * 4.0 - 0.5)
+    assert ok.all()
+    return cam, ground, g
+
+
+def test_projection_table_matches_the_calibration() -> None:
     rng = np.random.default_rng(0)
     pts = np.stack([rng.integers(10, 150, (20, 2)), rng.integers(70, 119, (20, 2))], axis=-1)
-    segs = Segments(pts.astype(np.float64), np.full(20, WHITE), np.ones(20))
-    ground = est.project(segs)
-    # independent: each end point's frame pixel centre through the calibration
-    uv = (pts.reshape(-1, 2) + 0.5) * 4.0 - 0.5
-    g, ok = cam.calibration.image_to_ground(uv)
-    assert ok.all()
+    cam, ground, g = _projected(pts)
     np.testing.assert_allclose(ground.points.reshape(-1, 2), g, atol=1e-9)
     # the paint side: side +1 (image normal (-dv, du)) must be the floor side of the forward
     # segment on which a point 1.5 px along that normal from the image middle lands, both
@@ -55,14 +61,10 @@ def test_projection_table_matches_the_calibration() -> None:
 def test_sub_pixel_end_points_interpolate_the_calibration() -> None:
     # refined segments have sub-pixel end points: the table is interpolated bilinearly; the
     # floor map is smooth, so within the floor in range that is within a millimetre
-    cam = Camera()
-    est = LanePoseEstimator(cam.calibration)
-    est.process(np.zeros((480, 640, 3), np.uint8))
     rng = np.random.default_rng(1)
     pts = np.stack([rng.uniform(10, 150, (30, 2)), rng.uniform(80, 118, (30, 2))], axis=-1)
-    ground = est.project(Segments(pts, np.full(30, WHITE), np.ones(30)))
-    g, ok = cam.calibration.image_to_ground((pts.reshape(-1, 2) + 0.5) * 4.0 - 0.5)
-    assert ok.all() and (ground.weight > 0).all()
+    _, ground, g = _projected(pts)
+    assert (ground.weight > 0).all()
     near = np.hypot(g[:, 0], g[:, 1]) <= 0.6
     assert near.sum() >= 30
     err = np.abs(ground.points.reshape(-1, 2) - g)[near]
