@@ -213,8 +213,7 @@ class HistogramLaneFilter:
         self._cols = np.broadcast_to(np.arange(self.n_phi, dtype=np.float64),
                                      (self.n_d, self.n_phi))
         self._rows = np.arange(self.n_d, dtype=np.float64)[:, None]
-        self._k_noise = (_gauss_kernel(max(c.sigma_phi / c.delta_phi, 1e-3)),
-                         _gauss_kernel(max(c.sigma_d / c.delta_d, 1e-3)))
+        self._k_noise = self._noise_kernels(c.sigma_d, c.sigma_phi)
         self._k_vote = _gauss_kernel(0.7)
         self.reset()
 
@@ -263,8 +262,7 @@ class HistogramLaneFilter:
             sd = math.hypot(c.sigma_d, c.command_share * v * math.sin(phi_mode) * dt)
             sp = math.hypot(c.sigma_phi, c.command_share * math.hypot(omega, v * self.curvature)
                             * dt)
-            kernels = (_gauss_kernel(max(sp / c.delta_phi, 1e-3)),
-                       _gauss_kernel(max(sd / c.delta_d, 1e-3)))
+            kernels = self._noise_kernels(sd, sp)
         self._move(dt, v, (omega - v * self.curvature) * dt, kernels)
         # progress along the lane
         self.shapes.predict(v * math.cos(phi_mode) * dt, c.command_share * abs(v) * dt)
@@ -280,12 +278,18 @@ class HistogramLaneFilter:
         if not math.isfinite(dt) or dt < 0:
             raise ValueError("diffuse: dt must be finite and >= 0")
         c = self.config
-        sd = math.hypot(c.sigma_d, c.free_rate_d * dt) / c.delta_d
-        sp = math.hypot(c.sigma_phi, c.free_rate_phi * dt) / c.delta_phi
-        kernels = (_gauss_kernel(max(sp, 1e-3)), _gauss_kernel(max(sd, 1e-3)))
+        kernels = self._noise_kernels(math.hypot(c.sigma_d, c.free_rate_d * dt),
+                                      math.hypot(c.sigma_phi, c.free_rate_phi * dt))
         phi_mode = self.estimate().phi
         self._move(dt, c.free_speed, 0.0, kernels)
         self.shapes.predict(c.free_speed * math.cos(phi_mode) * dt, c.free_speed_sigma * dt)
+
+    def _noise_kernels(self, sigma_d: float, sigma_phi: float) -> tuple[FloatArray, FloatArray]:
+        """The blur kernels (along phi, along d) of Gaussian noise with these standard
+        deviations, m and rad."""
+        c = self.config
+        return (_gauss_kernel(max(sigma_phi / c.delta_phi, 1e-3)),
+                _gauss_kernel(max(sigma_d / c.delta_d, 1e-3)))
 
     def _move(self, dt: float, v: float, dphi: float,
               kernels: tuple[FloatArray, FloatArray]) -> None:

@@ -392,9 +392,9 @@ class ShapeTable:
         rows = self.first[idx]
         d, phi, ok = d1u[rows], phi1u[rows], ok1u[rows]
         use = np.ones(d.shape, bool)
-        on_x = np.zeros(d.shape, bool)
-        phi_x, res_x = np.zeros(d.shape), np.zeros(d.shape)
-        out = HypothesisVotes(d, phi, ok, use, phi_x, res_x, on_x)
+        on_exit = np.zeros(d.shape, bool)
+        phi_exit, res_exit = np.zeros(d.shape), np.zeros(d.shape)
+        out = HypothesisVotes(d, phi, ok, use, phi_exit, res_exit, on_exit)
         pos = np.flatnonzero(self.change[idx])
         if len(pos) == 0:
             return out
@@ -424,9 +424,9 @@ class ShapeTable:
                 turned = np.arctan2(v0x * vy - v0y * vx, v0x * vx + v0y * vy) * \
                     self.sign_k[r][:, None]
                 e = pos[enter]
-                on_x[e] = ~on1[enter] & (turned > self.curve_angle)
-                phi_x[e], res_x[e] = self._exit(sf, U + H + h[enter], ref[0])
-                use[e] &= ~on_x[e]
+                on_exit[e] = ~on1[enter] & (turned > self.curve_angle)
+                phi_exit[e], res_exit[e] = self._exit(sf, U + H + h[enter], ref[0])
+                use[e] &= ~on_exit[e]
         return out
 
     def _exit(self, sf: SegmentFrame, rows: NDArray[np.int64], d_ref: float
