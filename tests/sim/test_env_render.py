@@ -6,8 +6,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -256,11 +258,41 @@ def test_human_mode_shows_each_frame(monkeypatch: pytest.MonkeyPatch, loop: Trac
     assert destroyed == [LaneFollowingEnv.WINDOW_NAME]
 
 
-@pytest.mark.skipif(not HAS_DISPLAY, reason="no display")
+@pytest.fixture(scope="module")
+def display() -> Iterator[str]:
+    """A display to open windows on: the session's own, else a virtual X server (Xvfb, which
+    ``./dev test`` installs) started for this module and stopped after it."""
+    if HAS_DISPLAY:
+        yield os.environ.get("DISPLAY", "")
+        return
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        pytest.fail("no display and no Xvfb: install it (apt-get install xvfb)")
+    read_fd, write_fd = os.pipe()  # Xvfb writes the display number it took to -displayfd
+    server = subprocess.Popen([xvfb, "-displayfd", str(write_fd), "-screen", "0", "800x600x24",
+                               "-nolisten", "tcp"], pass_fds=(write_fd,),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(write_fd)
+    with os.fdopen(read_fd) as numbers:
+        number = numbers.readline().strip()
+    if not number:
+        server.kill()
+        pytest.fail("Xvfb did not start")
+    try:
+        yield f":{number}"
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_check_env_human(loop: Track) -> None:
+def test_check_env_human(loop: Track, display: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The whole Gymnasium check in human mode, on a real window (a virtual display here)."""
+    monkeypatch.setenv("DISPLAY", display)
     env = LaneFollowingEnv(track=loop, render_mode="human", render_view="map")
     check_env(env)
+    env.step(STRAIGHT)
+    assert env.render() is None
     env.close()
 
 
