@@ -193,8 +193,9 @@ def test_geometry_files(tmp_path) -> None:
     np.testing.assert_allclose(sorted(g.curvatures),
                                [-1 / (0.2925 - off), 0.0, 1 / (0.2925 + off)])
     t = tmp_path / "g.toml"
-    t.write_text("lane_width = 0.2\ncurvatures = [0.0, 2.5]\n")
-    assert LaneGeometry.load(t).curvatures == (0.0, 2.5)
+    t.write_text("lane_width = 0.2\ncurvatures = [0.0, 2.5]\nother_lane = false\n")
+    g = LaneGeometry.load(t)
+    assert g.curvatures == (0.0, 2.5) and g.other_lane is False and LaneGeometry().other_lane
     t.write_text("lane_widht = 0.2\n")
     with pytest.raises(ValueError, match="lane_widht"):
         LaneGeometry.load(t)
