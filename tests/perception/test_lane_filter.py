@@ -226,12 +226,20 @@ def test_far_white_line_votes_for_the_true_pose() -> None:
             left.append(pl)
     segs = GroundSegments(np.array(pts), np.array(col), np.array(left),
                           np.full(len(pts), 5.0))  # 5 px of edge each
-    for other, expect in ((True, True), (False, False)):
-        f = HistogramLaneFilter(LaneGeometry(other_lane=other))
+    for other, weight, expect in ((True, 1.0, True), (True, 0.5, True), (False, 1.0, False)):
+        # the reading's prior weight scales its votes; alone in view, they still decide
+        f = HistogramLaneFilter(LaneGeometry(other_lane=other),
+                                LaneFilterConfig(other_lane_weight=weight))
         f.update(segs)
         e = f.estimate()
         right = e.known and abs(e.d - d) < 0.01 and abs(e.phi - phi) < 0.04
-        assert right is expect, (other, e)
+        assert right is expect, (other, weight, e)
+    sf = SegmentFrame.build(segs, g, 2.0, 3.0, other_weight=0.3)
+    n = len(pts)  # every segment white: its own reading, then the far line's at 0.3 x weight
+    np.testing.assert_allclose(sf.weight_any, np.r_[np.full(n, 5.0), np.full(n, 1.5)])
+    np.testing.assert_allclose(sf.y_e[n:], [1.5 * W + wy + (0 if pl else ww) for pl in left])
+    with pytest.raises(ValueError, match="other_lane_weight"):
+        LaneFilterConfig(other_lane_weight=1.5)
     with pytest.raises(ValueError, match="other_lane"):
         LaneGeometry(other_lane="yes")  # type: ignore[arg-type]
 

@@ -109,6 +109,10 @@ class LaneFilterConfig:
         Standard deviation of the executed motion relative to the command given to
         ``predict`` (a robot's gains, delays and lags): the process noise grows by this share
         of each move.
+    other_lane_weight : float
+        Prior weight of a white segment's reading as the left lane's white line
+        (``LaneGeometry.other_lane``) against 1 for its reading as the robot's own, in [0, 1]
+        (the far line is in view less often; docs/perception.md, "The far white line").
     """
 
     d_range: tuple[float, float] = (-0.25, 0.35)
@@ -141,6 +145,7 @@ class LaneFilterConfig:
     frame_dt: float = 0.05
     exit_sigma: float = 0.01
     command_share: float = 0.5
+    other_lane_weight: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("d_range", "phi_range"):
@@ -160,8 +165,10 @@ class LaneFilterConfig:
                 raise ValueError(f"LaneFilterConfig.{name} must be >= 0, got {v!r}")
         if not 0 <= self.min_confidence <= 1 or self.max_blind_steps < 0:
             raise ValueError("LaneFilterConfig: min_confidence in [0, 1], max_blind_steps >= 0")
-        if not 0 <= self.shape_mix <= 1:
-            raise ValueError("LaneFilterConfig.shape_mix must be in [0, 1]")
+        for name in ("shape_mix", "other_lane_weight"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"LaneFilterConfig.{name} must be in [0, 1], got "
+                                 f"{getattr(self, name)!r}")
         if not 0 <= self.shape_jump < 1 or self.shape_coarse < 1:
             raise ValueError("LaneFilterConfig: shape_jump in [0, 1), shape_coarse >= 1")
 
@@ -344,7 +351,7 @@ class HistogramLaneFilter:
         if len(segs.color) == 0:
             return self._blind()
         sf = SegmentFrame.build(segs, self.geometry, c.range_max, c.max_segment_heading,
-                                c.range_scale)
+                                c.range_scale, c.other_lane_weight)
         total_w = float(sf.weight.sum())
         if total_w < c.min_votes:
             return self._blind()
@@ -506,7 +513,7 @@ def votes(segs: GroundSegments, geometry: LaneGeometry, cfg: LaneFilterConfig
     """Votes (d, phi) and weights, (K, N), of the segments under each pure piece of
     ``geometry.curvatures`` (in that order)."""
     sf = SegmentFrame.build(segs, geometry, cfg.range_max, cfg.max_segment_heading,
-                            cfg.range_scale)
+                            cfg.range_scale, cfg.other_lane_weight)
     k = np.array(geometry.curvatures, dtype=np.float64)
     d, phi, ok = shape_votes(sf, k, k, np.full(len(k), math.inf))
     return d, phi, np.where(ok, sf.weight[None, :], 0.0)

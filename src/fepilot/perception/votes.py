@@ -237,18 +237,22 @@ class SegmentFrame:
 
     @classmethod
     def build(cls, segs: GroundSegments, geometry: LaneGeometry, range_max: float,
-              max_heading: float, range_scale: float = math.inf) -> SegmentFrame:
+              max_heading: float, range_scale: float = math.inf,
+              other_weight: float = 1.0) -> SegmentFrame:
         """Orient, normalize and weight the segments.
 
         ``range_scale``: weights fall off as exp(-r / range_scale) with the distance r of the
-        segment's middle (nearer ground is measured more precisely).
+        segment's middle (nearer ground is measured more precisely). ``other_weight``: the
+        prior weight of a white segment's reading as the left lane's white line (with
+        ``geometry.other_lane``), against 1 for its own white line.
         """
         if geometry.other_lane:  # white segments vote as either white line (mixture)
             w_idx = np.flatnonzero(segs.color == 0)
             segs = GroundSegments(np.concatenate([segs.points, segs.points[w_idx]]),
                                   np.concatenate([segs.color, np.full(len(w_idx), 2)]),
                                   np.concatenate([segs.paint_left, segs.paint_left[w_idx]]),
-                                  np.concatenate([segs.weight, segs.weight[w_idx]]))
+                                  np.concatenate([segs.weight,
+                                                  other_weight * segs.weight[w_idx]]))
         p, q = segs.points[:, 0], segs.points[:, 1]
         t = q - p
         # orient forward and normalize
