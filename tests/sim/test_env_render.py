@@ -259,11 +259,12 @@ def test_human_mode_shows_each_frame(monkeypatch: pytest.MonkeyPatch, loop: Trac
 
 
 @pytest.fixture(scope="module")
-def display() -> Iterator[str]:
-    """A display to open windows on: the session's own, else a virtual X server (Xvfb, which
-    ``./dev test`` installs) started for this module and stopped after it."""
+def display() -> Iterator[str | None]:
+    """A display to open windows on: None for the session's own (X or Wayland), else a
+    virtual X server (Xvfb, which ``./dev test`` installs) started for this module and
+    stopped after it."""
     if HAS_DISPLAY:
-        yield os.environ.get("DISPLAY", "")
+        yield None
         return
     xvfb = shutil.which("Xvfb")
     if xvfb is None:
@@ -286,9 +287,11 @@ def display() -> Iterator[str]:
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_check_env_human(loop: Track, display: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_check_env_human(loop: Track, display: str | None,
+                         monkeypatch: pytest.MonkeyPatch) -> None:
     """The whole Gymnasium check in human mode, on a real window (a virtual display here)."""
-    monkeypatch.setenv("DISPLAY", display)
+    if display is not None:
+        monkeypatch.setenv("DISPLAY", display)
     env = LaneFollowingEnv(track=loop, render_mode="human", render_view="map")
     check_env(env)
     env.step(STRAIGHT)
