@@ -3,12 +3,13 @@
 Frames follow a drive around the lap (0.01 m apart: 0.2 m/s at 20 frames/s), without and with
 the camera's lighting / blur / noise effects. Baseline for comparison: a naive renderer that
 projects every pixel with numpy (no precomputed rays, no cv2.remap). Prints medians (ms) and
-the ratio. Run: ``.venv/bin/python benchmarks/bench_perception.py``.
+the ratio. Each time is the median call of the fastest of several interleaved rounds (see
+``timing.interleaved_ms``). Run: ``.venv/bin/python benchmarks/bench_perception.py``.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -16,20 +17,12 @@ import numpy as np
 from fepilot.perception.estimator import LanePoseEstimator
 from fepilot.sim.camera import Appearance, Camera, Effects
 from fepilot.sim.track import Track
+from timing import interleaved_ms
 
 
-def median_ms(fn, n: int = 400) -> float:  # type: ignore[no-untyped-def]
-    fn()
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts) * 1e3)
-
-
-def time_camera(tr: Track, poses: list, cam: Camera, effects: bool) -> tuple[float, float]:
-    """Median render and render+estimate times (ms) over poses around the lap."""
+def camera_steps(tr: Track, poses: list, cam: Camera, effects: bool
+                 ) -> tuple[Callable[[], object], Callable[[], object]]:
+    """A render and a render+estimate call, each at the next pose around the lap."""
     est = LanePoseEstimator(cam.calibration)
     rng = np.random.default_rng(0) if effects else None
     i = [0]
@@ -44,7 +37,7 @@ def time_camera(tr: Track, poses: list, cam: Camera, effects: bool) -> tuple[flo
     def step() -> None:
         est.process(cam.render(tr, *pose(), rng), 0.05, 0.2, 0.0)
 
-    return median_ms(render), median_ms(step)
+    return render, step
 
 
 def main() -> None:
@@ -54,11 +47,17 @@ def main() -> None:
     poses = [tr.pose_at(s, 0.04 * np.sin(s * 3.7), 0.25 * np.sin(s * 5.7 + 1.0))
              for s in np.arange(0.0, tr.length, 0.01)]
     full_near = Appearance(half_res_near=False)  # every row at full resolution, for reference
-    for name, cam in (("clean", Camera(effects=Effects.none())), ("effects", Camera()),
-                      ("clean, full-resolution near rows",
-                       Camera(appearance=full_near, effects=Effects.none()))):
-        r, total = time_camera(tr, poses, cam, name == "effects")
-        print(f"{name:8s} render {r:.2f} ms  render+estimate {total:.2f} ms")
+    fns: dict[str, Callable[[], object]] = {}
+    names = ("clean", "effects", "clean, full-resolution near rows")
+    cams = (Camera(effects=Effects.none()), Camera(),
+            Camera(appearance=full_near, effects=Effects.none()))
+    for name, cam in zip(names, cams, strict=True):
+        fns[name + " render"], fns[name + " total"] = camera_steps(tr, poses, cam,
+                                                                   name == "effects")
+    ms = interleaved_ms(fns)
+    for name in names:
+        print(f"{name:8s} render {ms[name + ' render']:.2f} ms  "
+              f"render+estimate {ms[name + ' total']:.2f} ms")
     # baseline: per-frame numpy projection of every pixel + nearest-texel lookup
     cam = Camera(effects=Effects.none())
     tex = cam.texture(tr)
@@ -76,8 +75,8 @@ def main() -> None:
         r = np.clip(((tex.y1 - wy) / res).astype(int), 0, tex.image.shape[0] - 1)
         tex.image[r, c].reshape(H, W, 3)
 
-    fast = median_ms(lambda: cam.render(tr, x, y, th), 100)
-    slow = median_ms(naive, 10)
+    t = interleaved_ms({"fast": lambda: cam.render(tr, x, y, th), "naive": naive}, 10, 3)
+    fast, slow = t["fast"], t["naive"]
     print(f"render: ours {fast:.2f} ms, naive numpy {slow:.2f} ms, speed-up x{slow / fast:.1f}")
 
 

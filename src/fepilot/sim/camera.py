@@ -415,6 +415,8 @@ class Camera:
         return img
 
     def _effects(self, img: Any, rng: np.random.Generator | None) -> NDArray[np.uint8]:
+        """Blur, lighting and noise of a frame ``img`` that this camera rendered (changed in
+        place)."""
         e = self.effects
 
         def draw(r: Range) -> float:
@@ -423,13 +425,13 @@ class Camera:
         gain, bias, blur = draw(e.gain), draw(e.bias), draw(e.blur_sigma)
         cast = rng.uniform(-e.cast, e.cast, 3) if rng is not None else np.zeros(3)
         g = gain * (1.0 + cast)
+        if blur >= 0.1:  # on the floor rows; the background above is smooth (or far)
+            img = blur_below(img, blur, self._r0)
         if np.any(np.abs(g - 1.0) > 1e-6) or abs(bias) > 1e-6:
             # per-channel gain and offset, out = g_c in + bias, as one lookup table (256, 1, 3)
+            # (it commutes with the blur up to rounding)
             lut = np.clip(np.rint(self._levels * g[None, :] + bias), 0, 255).astype(np.uint8)
-            img = cv2.LUT(img, lut.reshape(256, 1, 3))
-        if blur >= 0.1:
-            k = 2 * math.ceil(2.5 * blur) + 1  # kernel truncated at 2.5 sigma
-            img = cv2.GaussianBlur(img, (k, k), blur)
+            img = cv2.LUT(img, lut.reshape(256, 1, 3), dst=img)
         if rng is not None and e.noise_sigma[1] > 0:
             sigma = float(rng.uniform(*e.noise_sigma))
             if sigma > 0.05:
@@ -438,8 +440,19 @@ class Camera:
                 H, W = img.shape[:2]
                 noise = self._noise[k, oy : oy + H, ox : ox + W]
                 a = sigma / self.NOISE_SCALE  # img + sigma z
-                img = cv2.addWeighted(img, 1.0, noise, a, -128.0 * a)
+                img = cv2.addWeighted(img, 1.0, noise, a, -128.0 * a, dst=img)
         return np.asarray(img, np.uint8)
+
+
+def blur_below(img: NDArray[np.uint8], sigma: float, top: int) -> NDArray[np.uint8]:
+    """Gaussian (defocus) blur of the rows from ``top`` down (the floor), kernel truncated at
+    2.5 sigma; the rows above (the smooth background) are copied. A new array."""
+    k = 2 * math.ceil(2.5 * sigma) + 1
+    lo = max(top - k, 0)  # the rows just above are read as the kernel's support
+    out = np.empty_like(img)
+    out[:top] = img[:top]
+    out[top:] = cv2.GaussianBlur(img[lo:], (k, k), sigma)[top - lo :]
+    return out
 
 
 def paint_mask(polygons: list[Any], x0: float, y1: float, w: int, h: int, res: float,

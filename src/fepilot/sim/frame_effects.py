@@ -13,7 +13,6 @@ The drawn values of a frame are a ``FrameDraw`` (``FrameEffects.draw``), applied
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import cv2
@@ -21,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fepilot.rover.camera import CameraCalibration
+from fepilot.sim.camera import blur_below
 
 Range = tuple[float, float]
 Image = NDArray[np.uint8]
@@ -183,13 +183,7 @@ class FrameEffects:
         if motion is not None and fd.exposure_time > 0:
             img = self._motion_blur(img, motion, fd.exposure_time)
         if fd.blur_sigma >= 0.1:
-            k = 2 * math.ceil(2.5 * fd.blur_sigma) + 1  # truncated at 2.5 sigma, as Camera
-            lo = max(top - k, 0)
-            blurred = cv2.GaussianBlur(img[lo:], (k, k), fd.blur_sigma)
-            out = np.empty_like(img)
-            out[:top] = img[:top]
-            out[top:] = blurred[top - lo :]
-            img = out
+            img = blur_below(img, fd.blur_sigma, top)
         img = self._lighting(img, fd)
         if self._noise is not None and fd.noise_sigma > 0.05:
             k, oy, ox = fd.noise_pick
