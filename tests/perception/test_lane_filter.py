@@ -133,6 +133,25 @@ def test_unknown_speed_spreads_the_change_point() -> None:
     assert var == pytest.approx(0.01**2, rel=1e-6)
 
 
+@pytest.mark.parametrize("speed", [None, 0.1, 0.45])
+def test_diffuse_moves_change_points_by_the_speed_given(speed: float | None) -> None:
+    # heading along the lane (phi = 0): a change point 0.30 m ahead is speed x dt nearer
+    f = HistogramLaneFilter()
+    rs = f.shapes
+    h = int(np.flatnonzero(np.isclose(rs.lc, 0.30, atol=1e-9))[0])
+    rs.prob[:] = 0.0
+    rs.prob[h] = 1.0
+    b = np.zeros_like(f.belief)
+    b[int(np.argmin(np.abs(f.d_centres))), int(np.argmin(np.abs(f.phi_centres)))] = 1.0
+    f.belief = b
+    dt = 0.1
+    f.diffuse(dt, speed)
+    v = f.config.free_speed if speed is None else speed
+    ahead = np.isfinite(rs.lc)
+    mean = float(rs.prob[ahead] @ rs.lc[ahead]) / float(rs.prob[ahead].sum())
+    assert mean == pytest.approx(0.30 - v * dt, abs=0.002)
+
+
 def _moments(f: HistogramLaneFilter) -> tuple[float, float, float, float]:
     b = f.belief
     md = float((b.sum(axis=1) * f.d_centres).sum())

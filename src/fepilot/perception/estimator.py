@@ -16,6 +16,7 @@ from fepilot.perception.lane_filter import (
     LaneFilterConfig,
     LaneGeometry,
 )
+from fepilot.perception.odometry import FloorOdometry
 from fepilot.rover.camera import CameraCalibration
 
 FloatArray = NDArray[np.float64]
@@ -79,8 +80,10 @@ class LanePoseEstimator:
                                      np.zeros(0, bool), np.zeros(0))
 
     def reset(self) -> None:
-        """Forget the belief (uniform, unknown)."""
+        """Forget the belief (uniform, unknown) and the measured speed."""
         self.filter.reset()
+        if self._size is not None:
+            self._odometry.reset()
 
     def _prepare(self, width: int, height: int) -> None:
         if self._size == (width, height):
@@ -101,6 +104,8 @@ class LanePoseEstimator:
         reach = self.filter.config.range_max + 0.1
         ok &= (g[:, 0] > 0) & (np.hypot(g[:, 0], g[:, 1]) <= reach)
         self._detector = LineDetector(c, ok.reshape(c.proc_height, c.proc_width))
+        self._odometry = FloorOdometry(self.calibration.scaled(c.proc_width, c.proc_height),
+                                       top=self._detector.row0)
         self._size = (width, height)
 
     @staticmethod
@@ -173,19 +178,28 @@ class LanePoseEstimator:
             Time since the previous frame (s) and the command held over it (m/s, rad/s). With
             ``v`` and ``omega`` the belief is first moved by the motion model (``predict``);
             without them (a plain video) it diffuses over ``dt`` (``diffuse``; default dt: the
-            filter's ``frame_dt``), so that it follows a robot whose motion is unknown.
+            filter's ``frame_dt``), so that it follows a robot whose steering is unknown, at
+            the speed the floor's motion between frames shows (``FloorOdometry``).
         """
         if not (isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3
                 and frame.shape[2] == 3 and frame.shape[0] >= 8 and frame.shape[1] >= 8):
             raise ValueError("frame must be an (H, W, 3) uint8 BGR image")
         step = self.filter.config.frame_dt if dt is None else float(dt)
-        if self.filter.informed and math.isfinite(step) and step >= 0:
-            if v is not None and omega is not None and math.isfinite(v) and math.isfinite(omega):
-                self.filter.predict(step, float(v), float(omega))
-            else:  # motion unknown (or not finite): diffuse
-                self.filter.diffuse(step)
         self._prepare(frame.shape[1], frame.shape[0])
         small = self._detector.shrink(frame)
+        command = ((float(v), float(omega)) if v is not None and omega is not None
+                   and math.isfinite(v) and math.isfinite(omega) else None)
+        speed = None
+        if command is not None:
+            self._odometry.reset()
+        else:  # motion unknown (or not finite): the speed from the floor's motion
+            gray = np.asarray(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), np.uint8)
+            speed = self._odometry.update(gray, step)
+        if self.filter.informed and math.isfinite(step) and step >= 0:
+            if command is not None:
+                self.filter.predict(step, *command)
+            else:
+                self.filter.diffuse(step, speed)
         self.segments = self._detector.detect(small)
         self.ground = self.project(self.segments)
         self.filter.update(self.ground)

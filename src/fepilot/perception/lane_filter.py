@@ -274,22 +274,25 @@ class HistogramLaneFilter:
         # progress along the lane
         self.shapes.predict(v * math.cos(phi_mode) * dt, c.command_share * abs(v) * dt)
 
-    def diffuse(self, dt: float) -> None:
-        """Move the belief over ``dt`` when the motion is unknown (a plain video).
+    def diffuse(self, dt: float, speed: float | None = None) -> None:
+        """Move the belief over ``dt`` when the steering is unknown (a plain video).
 
-        The robot is assumed to follow the road at ``free_speed`` with unknown steering: the
-        heading relative to the lane keeps its mean, d drifts by free_speed sin(phi) dt, and
-        the belief spreads by ``free_rate_d dt`` and ``free_rate_phi dt`` on top of the
-        process noise (a random walk of the rates, so a weaving robot stays inside it).
+        The robot is assumed to follow the road at ``speed`` (measured, e.g. by
+        ``FloorOdometry``; default ``free_speed``) with unknown steering: the heading
+        relative to the lane keeps its mean, d drifts by speed sin(phi) dt, and the belief
+        spreads by ``free_rate_d dt`` and ``free_rate_phi dt`` on top of the process noise (a
+        random walk of the rates, so a weaving robot stays inside it). The change points
+        ahead move by speed cos(phi) dt, blurred by ``free_speed_sigma dt``.
         """
         if not math.isfinite(dt) or dt < 0:
             raise ValueError("diffuse: dt must be finite and >= 0")
         c = self.config
         kernels = self._noise_kernels(math.hypot(c.sigma_d, c.free_rate_d * dt),
                                       math.hypot(c.sigma_phi, c.free_rate_phi * dt))
+        v = c.free_speed if speed is None or not math.isfinite(speed) else max(float(speed), 0.0)
         phi_mode = self.estimate().phi
-        self._move(dt, c.free_speed, 0.0, kernels)
-        self.shapes.predict(c.free_speed * math.cos(phi_mode) * dt, c.free_speed_sigma * dt)
+        self._move(dt, v, 0.0, kernels)
+        self.shapes.predict(v * math.cos(phi_mode) * dt, c.free_speed_sigma * dt)
 
     def _noise_kernels(self, sigma_d: float, sigma_phi: float) -> tuple[FloatArray, FloatArray]:
         """The blur kernels (along phi, along d) of Gaussian noise with these standard
