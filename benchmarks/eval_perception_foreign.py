@@ -80,7 +80,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     scene = build_scene(cfg)
     cal_dir = write_calibration(scene, root)
     (root / "config.json").write_text(cfg.to_json(), encoding="utf-8")
-    video, truth_csv = write_video(scene, job["direction"], root, job["duration"], job["fps"])
+    video, truth_csv = write_video(scene, job["direction"], root, job["duration"], job["fps"],
+                                   speed=tuple(job["speed"]))
     t1 = time.perf_counter()
     est_csv = root / f"{job['direction']}_perceive.csv"
     argv = ["perceive", "--video", str(video), "--calibration", str(cal_dir), "--robot", ROBOT,
@@ -166,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--family", default="all", choices=[*FAMILIES, "all", "none", "each"])
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per video")
     ap.add_argument("--fps", type=float, default=20.0)
+    ap.add_argument("--speed", type=float, nargs=2, default=[0.2, 0.3], metavar=("LO", "HI"),
+                    help="the robot's speed varies within LO..HI m/s (default 0.2 0.3)")
     ap.add_argument("--directions", nargs="+", default=["ccw", "cw"], choices=["ccw", "cw"])
     ap.add_argument("--skip", type=float, default=1.0,
                     help="seconds at the start of each video left out of the errors")
@@ -180,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     families = ["none", *FAMILIES] if args.family == "each" else [args.family]
     jobs = [{"seed": s, "family": f, "direction": d, "duration": args.duration, "fps": args.fps,
-             "out": args.out, "clean": args.clean, "tell_geometry": args.tell_geometry}
+             "speed": args.speed, "out": args.out, "clean": args.clean,
+             "tell_geometry": args.tell_geometry}
             for f in families for s in args.seeds for d in args.directions]
     t0 = time.perf_counter()
     if args.jobs > 1:

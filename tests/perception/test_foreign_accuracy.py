@@ -20,16 +20,22 @@ from fepilot.cli import main
 from tests.perception.foreign import ROBOT, make_config
 from tests.perception.foreign.video import build_scene, write_calibration, write_video
 
+# (direction, speed range m/s): the renderer's drive, and a robot twice as fast as the
+# estimator's assumed speed (0.2 m/s), which it must measure from the frames
+DRIVES = [("ccw", (0.2, 0.3)), ("cw", (0.2, 0.3)), ("cw", (0.35, 0.5))]
 
-@pytest.fixture(scope="module", params=["ccw", "cw"])
+
+@pytest.fixture(scope="module", params=DRIVES, ids=[f"{d}-{lo}-{hi}" for d, (lo, hi) in DRIVES])
 def frames(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
            ) -> dict[str, np.ndarray]:
     """Per frame: curve flag, d and phi errors (m, rad), known; after the first second."""
     cv2.setNumThreads(1)
-    root = tmp_path_factory.mktemp(f"foreign_{request.param}")
+    direction, speed = request.param
+    root = tmp_path_factory.mktemp(f"foreign_{direction}")
     scene = build_scene(make_config(6, "none"))
     cal = write_calibration(scene, root)
-    video, truth_csv = write_video(scene, request.param, root, duration=12.0, fps=20.0)
+    video, truth_csv = write_video(scene, direction, root, duration=12.0, fps=20.0,
+                                   speed=speed)
     out = root / "estimate.csv"
     assert main(["perceive", "--video", str(video), "--calibration", str(cal), "--robot", ROBOT,
                  "--out", str(out), "--no-progress"]) == 0

@@ -189,21 +189,21 @@ class FloorOdometry:
         self._prev = (high[c.turns], self._forward(smooth[c.turns]))  # not turned
         if prev is None or not (math.isfinite(dt) and dt > 0):
             return self.speed
+        if float(np.sqrt(np.mean(np.square(prev[1])))) < c.min_texture:
+            self.peak = 0.0  # a featureless patch: nothing to correlate
+            return self.speed
         n = views[0].shape[0]
         forward = min(math.ceil(c.v_max * dt / c.resolution) + 1, n // 2)
-        back = min(2, n - forward - 1)
+        back = min(2, n - forward - 1)  # rows of backward motion tried (noise about zero)
         peaks = np.array([self._match(prev[0], h, forward, back)[1] for h in high])
         i = int(np.argmax(peaks))  # the turn, fixed by everything the patch shows
         others = np.delete(peaks[max(i - 1, 0) : i + 2], min(i, 1))  # neighbouring turns
         distinct = others.size == 0 or float(peaks[i] - others.max()) >= c.min_contrast
-        if float(np.sqrt(np.mean(np.square(prev[1])))) < c.min_texture:
-            self.peak = 0.0  # a featureless patch: nothing to correlate
-            return self.speed
         cur = self._prev[1] if i == c.turns else self._forward(smooth[i])
         shift, self.peak = self._match(prev[1], cur, forward, back)
         v = shift * c.resolution / dt  # the floor comes to nearer (lower) rows
         if self.peak >= c.min_peak and distinct and -0.05 <= v <= c.v_max:
-            v = max(v, 0.0)
+            v = max(v, 0.0)  # a few cm/s backwards: standing still, measured with noise
             self.speed = v if self.speed is None else (1 - c.smoothing) * self.speed \
                 + c.smoothing * v
         return self.speed

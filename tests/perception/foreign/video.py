@@ -171,12 +171,14 @@ def write_calibration(scene: Scene, directory: Path, robot: str = ROBOT) -> Path
 
 
 def write_video(scene: Scene, direction: str, directory: Path, duration: float = 60.0,
-                fps: float = 20.0, robot: str = ROBOT) -> tuple[Path, Path]:
-    """Render one direction's drive; returns (video, truth CSV)."""
+                fps: float = 20.0, robot: str = ROBOT,
+                speed: tuple[float, float] = (0.2, 0.3)) -> tuple[Path, Path]:
+    """Render one direction's drive (speed varying within ``speed``, m/s); returns (video,
+    truth CSV)."""
     directory.mkdir(parents=True, exist_ok=True)
     seed = scene.config.seed
     k = ("ccw", "cw").index(direction)
-    dr = drive(scene.world, direction, duration, fps, _rng(seed, 4, k))
+    dr = drive(scene.world, direction, duration, fps, _rng(seed, 4, k), speed=speed)
     imaging = scene.imaging(_rng(seed, 5, k))
     lens = scene.camera.lens
     video, truth = directory / f"{direction}.avi", directory / f"{direction}_truth.csv"
