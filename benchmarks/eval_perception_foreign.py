@@ -6,8 +6,9 @@ directions (ccw: outer lane, cw: inner lane), runs ``fepilot perceive --video V
 --calibration DIR --robot R --out CSV`` in-process on every video, and compares with the
 world's ground truth. Prints per video and pooled: the fraction of frames with a known
 estimate; on straights and on curves, the median and p95 of |d error| (cm) and |phi error|
-(rad) over known frames; and the correlation of estimated and true phi. Writes the same as
-JSON.
+(rad) over known frames; and the correlation of estimated and true phi. Over all videos:
+how often ``known`` is true and, per confidence band, the share of known frames within 2.5
+cm and 0.1 rad of the truth. Writes the same as JSON.
 
 Run (3 worlds, everything randomized; a few minutes on 2 cores)::
 
@@ -115,6 +116,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         "d_est": [float(r["d"]) for r in est[:n]],
         "phi_est": [float(r["phi"]) for r in est[:n]],
         "known": [r["known"] == "1" for r in est[:n]],
+        "confidence": [float(r["confidence"]) for r in est[:n]],
         "seconds_render": t1 - t0, "seconds_perceive": t2 - t1,
     }
 
@@ -142,11 +144,24 @@ def metrics(rows: list[dict[str, Any]], skip: float) -> dict[str, Any]:
                      "known": float(known[sel].mean()) if sel.any() else float("nan"),
                      "d_med_cm": 100 * q(d_err, 50), "d_p95_cm": 100 * q(d_err, 95),
                      "phi_med": q(phi_err, 50), "phi_p95": q(phi_err, 95)}
+    # calibration of the confidence: per band, its share of the known frames and how many
+    # of those are within 2.5 cm and 0.1 rad of the truth
+    good = (d_err <= 0.025) & (phi_err <= 0.1)
+    conf = cat("confidence")[use]
+    out["confidence"] = {}
+    for lo, hi in CONFIDENCE_BANDS:
+        m = known & (conf >= lo) & (conf < hi)
+        out["confidence"][f"{lo:.1f}-{min(hi, 1.0):.1f}"] = {
+            "share": float(m.sum() / max(known.sum(), 1)),
+            "within": float(good[m].mean()) if m.any() else float("nan")}
+    out["within_known"] = float(good[known].mean()) if known.any() else float("nan")
     pe, pt = cat("phi_est")[use][known], cat("phi_true")[use][known]
     out["phi_corr"] = (float(np.corrcoef(pe, pt)[0, 1]) if len(pe) > 2 and pe.std() > 0
                        else float("nan"))
     return out
 
+
+CONFIDENCE_BANDS = ((0.0, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 1.01))
 
 HEADER = ("video", "known", "str d50", "str d95", "str p50", "str p95", "crv d50", "crv d95",
           "crv p50", "crv p95", "corr")
@@ -215,6 +230,12 @@ def main(argv: list[str] | None = None) -> int:
                 m = metrics(part, args.skip)
                 result["pooled"][label] = m
                 print(table_row(label, m))
+    m = metrics(rows, args.skip)
+    result["pooled"]["all"] = m
+    bands = ", ".join(f"{k} {v['share']:.0%} of frames, {v['within']:.1%} within"
+                      for k, v in m["confidence"].items())
+    print(f"all videos: known {m['known']:.1%}; known frames within 2.5 cm and 0.1 rad: "
+          f"{m['within_known']:.1%}; by confidence: {bands}")
     out_json = Path(args.json) if args.json else Path(args.out) / "results.json"
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(result, indent=1), encoding="utf-8")

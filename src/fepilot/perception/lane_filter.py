@@ -96,8 +96,9 @@ class LaneFilterConfig:
         shape_mix x the largest one, mixed by their posterior (the pose evidence marginalized
         over the shape), in [0, 1].
     free_speed, free_speed_sigma : float
-        Speed assumed when the motion is unknown (``diffuse``) and its uncertainty (the
-        change points ahead are blurred by ``free_speed_sigma x dt`` per frame), m/s.
+        Speed assumed when the motion is unknown and none is measured (``diffuse`` without
+        ``speed``), and the speed's uncertainty either way (the change points ahead are
+        blurred by ``free_speed_sigma x dt`` per frame), m/s.
     free_rate_d, free_rate_phi : float
         Standard deviation of the lateral and heading rates when the motion is unknown,
         m/s and rad/s: the belief spreads by ``rate x dt`` per frame.
