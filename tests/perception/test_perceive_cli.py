@@ -54,7 +54,11 @@ def test_perceive_with_a_geometry_file(tmp_path: Path, capsys) -> None:  # type:
     assert [float(r["t"]) for r in rows[:3]] == [0.0, 0.05, 0.1]  # --fps sets the time step
     assert np.median(np.abs([float(r["d"]) + 0.03 for r in rows[5:]])) < 0.02
     known = sum(int(r["known"]) for r in rows)
-    assert f"20 frames, lane pose known in {known} " in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert f"20 frames, lane pose known in {known} " in said
+    assert "camera pitch corrected by +0.0 deg" in said  # 20 frames: too few to move it
+    assert main(["perceive", "--video", str(video), "--pitch-search", "nan"]) == 2
+    assert "--pitch-search" in capsys.readouterr().err
     geo.write_text("lane_width = 0.21\nlane_widht = 0.2\n")  # a typo is named
     assert main(["perceive", "--video", str(video), "--geometry", str(geo)]) == 2
     assert "lane_widht" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--fps", type=float, default=0.0,
                    help="frame rate of the video (default: the file's, else 30)")
     p.add_argument("--out", help="CSV file for frame, t, d, phi, confidence, known")
+    p.add_argument("--pitch-search", type=float, default=2.0, metavar="DEG",
+                   help="largest correction of the calibration's camera pitch searched "
+                   "online, deg (0: trust the calibration; default 2)")
     p.add_argument("--show", action="store_true", help="show an overlay window")
     p.add_argument("--overlay", help="write the overlay to this video (.avi/.mp4) or, for a "
                    "name ending in .png, the last overlay frame")
@@ -38,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fepilot.perception.estimator import LanePoseEstimator
     from fepilot.perception.overlay import draw_overlay
+    from fepilot.perception.pitch_search import PitchSearchConfig
     from fepilot.perception.votes import LaneGeometry
     from fepilot.rover.camera import CameraCalibration
 
@@ -52,7 +57,10 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"cannot open video {args.video!r}")
     fps = args.fps if args.fps > 0 else (cap.get(cv2.CAP_PROP_FPS) or 30.0)
     fps = fps if 0 < fps < 1000 else 30.0
-    est = LanePoseEstimator(cal, geometry)
+    if not (math.isfinite(args.pitch_search) and 0 <= args.pitch_search <= 10):
+        raise ValueError(f"--pitch-search must be in [0, 10] deg, got {args.pitch_search}")
+    est = LanePoseEstimator(cal, geometry,
+                            pitch_search=PitchSearchConfig(span_deg=args.pitch_search))
     out_f = open(args.out, "w", newline="") if args.out else None
     writer = csv.writer(out_f) if out_f else None
     if writer:
@@ -111,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     if n == 0:
         print("fepilot perceive: no frames read", file=sys.stderr)
         return 1
-    print(f"fepilot perceive: {n} frames, lane pose known in {n_known} ({n_known / n:.0%})"
+    print(f"fepilot perceive: {n} frames, lane pose known in {n_known} ({n_known / n:.0%}), "
+          f"camera pitch corrected by {est.pitch_search.correction_deg:+.1f} deg"
           + (f"; estimates in {args.out}" if args.out else ""))
     return 0

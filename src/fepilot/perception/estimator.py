@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -17,6 +18,7 @@ from fepilot.perception.lane_filter import (
     LaneGeometry,
 )
 from fepilot.perception.odometry import FloorOdometry
+from fepilot.perception.pitch_search import PitchSearch, PitchSearchConfig
 from fepilot.rover.camera import CameraCalibration
 
 FloatArray = NDArray[np.float64]
@@ -50,6 +52,16 @@ class LaneEstimate:
     n_segments: int
 
 
+class _Floor(NamedTuple):
+    """The floor point (robot frame, float32 (h, w, 2)) and validity (h, w) of every
+    processing pixel under one calibration: projecting a segment's end points is a bilinear
+    look-up in this table."""
+
+    ground: NDArray[np.float32]
+    ok: NDArray[np.bool_]
+    calibration: CameraCalibration
+
+
 class LanePoseEstimator:
     """The lane-pose pipeline for frames of any size.
 
@@ -60,6 +72,14 @@ class LanePoseEstimator:
     geometry : LaneGeometry, optional
     detector : DetectorConfig, optional
     filter_config : LaneFilterConfig, optional
+    pitch_search : PitchSearchConfig, optional
+        The online correction of the calibration's pitch (``PitchSearch``; ``span_deg=0``
+        turns it off). The correction found is kept by ``reset``.
+
+    Attributes
+    ----------
+    pitch_search : PitchSearch
+        Its state; ``pitch_search.correction_deg`` is the correction in use.
     """
 
     def __init__(
@@ -68,6 +88,7 @@ class LanePoseEstimator:
         geometry: LaneGeometry | None = None,
         detector: DetectorConfig | None = None,
         filter_config: LaneFilterConfig | None = None,
+        pitch_search: PitchSearchConfig | None = None,
     ) -> None:
         self.calibration = calibration or CameraCalibration.default()
         self.detector_config = detector or DetectorConfig()
@@ -75,13 +96,18 @@ class LanePoseEstimator:
         self._size: tuple[int, int] | None = None
         self._cal = self.calibration
         self._detector = LineDetector(self.detector_config)
+        self.pitch_search = PitchSearch(pitch_search)
+        self._round: tuple[Segments, int, tuple[float, float]] | None = None
         self.segments = Segments.empty()
         self.ground = GroundSegments(np.zeros((0, 2, 2)), np.zeros(0, np.int64),
                                      np.zeros(0, bool), np.zeros(0))
 
     def reset(self) -> None:
-        """Forget the belief (uniform, unknown) and the measured speed."""
+        """Forget the belief (uniform, unknown) and the measured speed (the pitch correction
+        found is kept: it belongs to the camera)."""
         self.filter.reset()
+        self._round = None
+        self.pitch_search.abandon()
         if self._size is not None:
             self._odometry.reset()
 
@@ -93,14 +119,17 @@ class LanePoseEstimator:
         self._sx, self._sy = width / c.proc_width, height / c.proc_height
         uu, vv = np.meshgrid(np.arange(c.proc_width, dtype=np.float64),
                              np.arange(c.proc_height, dtype=np.float64))
-        g, ok = self._cal.image_to_ground(self._to_frame(np.column_stack([uu.ravel(),
-                                                                           vv.ravel()])))
-        #: floor point (robot frame) and validity of every processing pixel: projecting a
-        #: segment's end points is a bilinear look-up in this table
-        self._ground = g.reshape(c.proc_height, c.proc_width, 2)
-        self._ground32 = self._ground.astype(np.float32)
-        self._ground_ok = ok.reshape(c.proc_height, c.proc_width).copy()
-        self._orient = self._orientation(g.reshape(c.proc_height, c.proc_width, 2), ok)
+        uv = self._to_frame(np.column_stack([uu.ravel(), vv.ravel()]))
+        shape = (c.proc_height, c.proc_width)
+        self._floors: list[_Floor] = []
+        for delta in self.pitch_search.candidates_deg:  # one table per pitch correction
+            cal = self._cal.pitched(float(delta))
+            gd, okd = cal.image_to_ground(uv)
+            self._floors.append(_Floor(gd.reshape(*shape, 2).astype(np.float32),
+                                       okd.reshape(shape).copy(), cal))
+        self._floor = self._floors[self.pitch_search.index]
+        g, ok = self._cal.image_to_ground(uv)
+        self._orient = self._orientation(g.reshape(*shape, 2), ok)  # of the calibration
         reach = self.filter.config.range_max + 0.1
         ok &= (g[:, 0] > 0) & (np.hypot(g[:, 0], g[:, 1]) <= reach)
         self._detector = LineDetector(c, ok.reshape(c.proc_height, c.proc_width))
@@ -124,32 +153,37 @@ class LanePoseEstimator:
         return np.column_stack([(uv[:, 0] + 0.5) * self._sx - 0.5,
                                 (uv[:, 1] + 0.5) * self._sy - 0.5])
 
-    def _lookup(self, p: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    @staticmethod
+    def _lookup(p: FloatArray, floor: _Floor) -> tuple[FloatArray, NDArray[np.bool_]]:
         """Floor points of processing-image points (N, 2, 2) inside the image, interpolated
         bilinearly in the per-pixel table (``cv2.remap``), and whether both ends of each
         segment see the floor (at their nearest pixels)."""
         n = len(p)
         mu = p[..., 0].reshape(-1, 1).astype(np.float32)
         mv = p[..., 1].reshape(-1, 1).astype(np.float32)
-        g = cv2.remap(self._ground32, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        g = cv2.remap(floor.ground, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         ui = np.rint(p[..., 0]).astype(np.intp)
         vi = np.rint(p[..., 1]).astype(np.intp)
-        return (np.asarray(g, np.float64).reshape(n, 2, 2),
-                self._ground_ok[vi, ui].all(axis=1))
+        return np.asarray(g, np.float64).reshape(n, 2, 2), floor.ok[vi, ui].all(axis=1)
 
     def project(self, segs: Segments) -> GroundSegments:
-        """Detected segments -> floor segments in the robot frame (vectorized)."""
+        """Detected segments -> floor segments in the robot frame (vectorized), through the
+        calibration with the pitch correction in use."""
+        return self._project(segs, self._floor)
+
+    def _project(self, segs: Segments, floor: _Floor) -> GroundSegments:
+        """``project`` through one floor table (the pitch search's candidates)."""
         n = len(segs)
         if n == 0:
             return GroundSegments(np.zeros((0, 2, 2)), np.zeros(0, np.int64),
                                   np.zeros(0, bool), np.zeros(0))
         p = segs.points
-        h, w = self._ground_ok.shape
+        h, w = floor.ok.shape
         if p[..., 0].min() >= 0 and p[..., 1].min() >= 0 and p[..., 0].max() <= w - 1 \
                 and p[..., 1].max() <= h - 1:
-            g, valid = self._lookup(p)  # the table of ``_prepare``
+            g, valid = self._lookup(p, floor)  # the table of ``_prepare``
         else:
-            gg, ok = self._cal.image_to_ground(self._to_frame(p.reshape(-1, 2)))
+            gg, ok = floor.calibration.image_to_ground(self._to_frame(p.reshape(-1, 2)))
             g, valid = gg.reshape(n, 2, 2), ok.reshape(n, 2).all(axis=1)
         t = g[:, 1] - g[:, 0]
         forward = np.where(t[:, 0] < 0, -1.0, 1.0)  # orientation the vote uses
@@ -204,7 +238,24 @@ class LanePoseEstimator:
         self.ground = self.project(self.segments)
         self.filter.update(self.ground)
         e = self.filter.estimate()
+        if e.known:
+            self._search_pitch((e.d, e.phi))
         return LaneEstimate(e.d, e.phi, e.confidence, e.known, e.curvature, len(self.segments))
+
+    def _search_pitch(self, mode: tuple[float, float]) -> None:
+        """Score this frame's candidate of the pitch search (``PitchSearch``) on the segments
+        of the frame its round started with; switch tables when the correction changes."""
+        due = self.pitch_search.due()
+        if due is None:
+            return
+        j, start = due
+        if start or self._round is None:  # a round keeps the segments of its first frame
+            self._round = (self.segments, self.filter.shape, mode)
+        segs, shape, ref = self._round
+        ground = self.ground if start else self._project(segs, self._floors[j])  # same floor
+        score = self.filter.agreement(ground, shape, ref)
+        if self.pitch_search.record(score):
+            self._floor = self._floors[self.pitch_search.index]
 
     @property
     def masks(self) -> dict[str, NDArray[np.uint8]]:

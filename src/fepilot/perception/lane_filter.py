@@ -421,6 +421,25 @@ class HistogramLaneFilter:
         self.last_votes = total
         return total
 
+    def agreement(self, segs: GroundSegments, shape: int, ref: tuple[float, float]
+                  ) -> float | None:
+        """How well a frame's floor segments agree on one pose under road shape ``shape``:
+        the peak of their vote histogram, smoothed by the vote kernel, over their total vote
+        (in (0, 1]; None when they cast fewer than ``min_votes``). ``ref`` (d, phi) places
+        segments beyond an entered curve, as in ``update``. The belief is not changed."""
+        c = self.config
+        if len(segs.color) == 0:
+            return None
+        sf = SegmentFrame.build(segs, self.geometry, c.range_max, c.max_segment_heading,
+                                c.range_scale, c.other_lane_weight)
+        sf = sf.select(sf.weight_any > 0)
+        v = self._table.evaluate(sf, np.array([shape], np.int64), ref)
+        hist = self._splat(v.d, v.phi, (v.ok & v.use) * sf.weight)[0]
+        total = float(hist.sum())
+        if total < c.min_votes:
+            return None
+        return float(_blur(hist, self._k_vote, self._k_vote).max()) / total
+
     def _tie_hidden(self, sf: SegmentFrame, idx: NDArray[np.int64], ll: FloatArray,
                     ref: tuple[float, float], exit_seen: NDArray[np.bool_]) -> FloatArray:
         """Tie the evidence of hypotheses whose change point lies nearer than every segment.

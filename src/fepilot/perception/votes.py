@@ -392,8 +392,8 @@ class ShapeTable:
         it from the predicted pose).
         """
         U, H = len(self.pieces), len(self.k1)
-        d1u, phi1u, ok1u = self._eval(sf, np.arange(U))
-        rows = self.first[idx]
+        pieces, rows = np.unique(self.first[idx], return_inverse=True)  # first pieces used
+        d1u, phi1u, ok1u = self._eval(sf, pieces)
         d, phi, ok = d1u[rows], phi1u[rows], ok1u[rows]
         use = np.ones(d.shape, bool)
         on_exit = np.zeros(d.shape, bool)
@@ -407,9 +407,10 @@ class ShapeTable:
         if ref is None:
             along = arc_position(d[pos], phi[pos], sf.m, self.k1[h][:, None])
         else:
-            ku = self.pieces[:, None]
+            first, at = np.unique(self.first[h], return_inverse=True)
+            ku = self.pieces[first][:, None]
             along = arc_position(np.full_like(ku, ref[0]), np.full_like(ku, ref[1]), sf.m,
-                                 ku)[self.first[h]]
+                                 ku)[at]
         on1 = along <= self.lc[h][:, None]  # the segment lies on the first piece
         d[pos] = np.where(on1, d[pos], d2)
         phi[pos] = np.where(on1, phi[pos], phi2)

@@ -337,6 +337,24 @@ class CameraCalibration:
         return CameraCalibration(int(width), int(height), tuple(K.ravel().tolist()),
                                  self.distortion, tuple((H / H[2, 2]).ravel().tolist()))
 
+    def pitched(self, delta_deg: float) -> CameraCalibration:
+        """The same camera turned ``delta_deg`` further down about its own x axis (its
+        optical centre fixed): the calibration of a mount whose pitch has moved since.
+
+        A ray r = K^-1 p of the turned camera is R r in the calibrated one, with R the turn
+        about x (y down, z forward) that takes the optical axis to (0, sin d, cos d), so
+        H' = H K R K^-1 (docs/perception.md, "The calibration's pitch").
+        """
+        if not math.isfinite(delta_deg):
+            raise ValueError(f"delta_deg must be finite, got {delta_deg!r}")
+        if delta_deg == 0:
+            return self
+        c, s = math.cos(math.radians(delta_deg)), math.sin(math.radians(delta_deg))
+        R = np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
+        H = self.H @ self.K @ R @ np.linalg.inv(self.K)  # H' = H K R K^-1
+        return CameraCalibration(self.width, self.height, self.camera_matrix, self.distortion,
+                                 tuple((H / H[2, 2]).ravel().tolist()))
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for logs)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
