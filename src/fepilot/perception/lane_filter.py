@@ -426,7 +426,8 @@ class HistogramLaneFilter:
         """How well a frame's floor segments agree on one pose under road shape ``shape``:
         the peak of their vote histogram, smoothed by the vote kernel, over their total vote
         (in (0, 1]; None when they cast fewer than ``min_votes``). ``ref`` (d, phi) places
-        segments beyond an entered curve, as in ``update``. The belief is not changed."""
+        segments beyond an entered curve, as in ``update``. The belief is not changed
+        (the pitch search's score: docs/perception.md, "The calibration's pitch")."""
         c = self.config
         if len(segs.color) == 0:
             return None
