@@ -1,11 +1,12 @@
 """Time rendering + lane-pose estimation of a 640 x 480 frame on one core.
 
 Frames follow a drive around the lap (0.01 m apart: 0.2 m/s at 20 frames/s), without and with
-the camera's lighting / blur / noise effects, and without the online pitch search (its cost:
-one extra vote a frame). Baseline for comparison: a naive renderer that
-projects every pixel with numpy (no precomputed rays, no cv2.remap). Prints medians (ms) and
-the ratio. Each time is the median call of the fastest of several interleaved rounds (see
-``timing.interleaved_ms``). Run: ``.venv/bin/python benchmarks/bench_perception.py``.
+the camera's lighting / blur / noise effects, and without the online pitch and lane-width
+searches (their cost: an extra vote every third and every sixth frame). Baseline for
+comparison: a naive renderer that projects every pixel with numpy (no precomputed rays, no
+cv2.remap). Prints medians (ms) and the ratio. Each time is the median call of the fastest
+of several interleaved rounds (see ``timing.interleaved_ms``). Run:
+``.venv/bin/python benchmarks/bench_perception.py``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import cv2
 import numpy as np
 
 from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.perception.pitch_search import PitchSearchConfig
+from fepilot.perception.pitch_search import LaneWidthSearchConfig, PitchSearchConfig
 from fepilot.sim.camera import Appearance, Camera, Effects
 from fepilot.sim.track import Track
 from timing import interleaved_ms
@@ -25,8 +26,9 @@ from timing import interleaved_ms
 def camera_steps(tr: Track, poses: list, cam: Camera, effects: bool, search: bool = True
                  ) -> tuple[Callable[[], object], Callable[[], object]]:
     """A render and a render+estimate call, each at the next pose around the lap."""
-    est = LanePoseEstimator(cam.calibration,
-                            pitch_search=None if search else PitchSearchConfig(span_deg=0.0))
+    est = LanePoseEstimator(
+        cam.calibration, pitch_search=None if search else PitchSearchConfig(span_deg=0.0),
+        lane_width_search=None if search else LaneWidthSearchConfig(span_m=0.0))
     rng = np.random.default_rng(0) if effects else None
     i = [0]
 
@@ -51,12 +53,12 @@ def main() -> None:
              for s in np.arange(0.0, tr.length, 0.01)]
     full_near = Appearance(half_res_near=False)  # every row at full resolution, for reference
     fns: dict[str, Callable[[], object]] = {}
-    names = ("clean", "effects", "clean, full-resolution near rows", "clean, no pitch search")
+    names = ("clean", "effects", "clean, full-resolution near rows", "clean, no searches")
     cams = (Camera(effects=Effects.none()), Camera(),
             Camera(appearance=full_near, effects=Effects.none()), Camera(effects=Effects.none()))
     for name, cam in zip(names, cams, strict=True):
         fns[name + " render"], fns[name + " total"] = camera_steps(
-            tr, poses, cam, name == "effects", search=name != "clean, no pitch search")
+            tr, poses, cam, name == "effects", search=name != "clean, no searches")
     ms = interleaved_ms(fns)
     for name in names:
         print(f"{name:8s} render {ms[name + ' render']:.2f} ms  "

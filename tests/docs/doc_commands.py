@@ -228,8 +228,8 @@ ALLOWED: dict[tuple[str, str], tuple[str, str]] = {
     ("docs/perception.md", "fepilot perceive --video FILE|INDEX [--calibration DIR] "
                            "[--robot NAME] [--geometry FILE] [--fps F] [--out CSV] [--show] "
                            "[--overlay FILE.avi|FILE.mp4|FILE.png] [--max-frames N] "
-                           "[--pitch-search DEG] [--no-progress]"): ("synopsis",
-                                                                     "the usage synopsis"),
+                           "[--pitch-search DEG] [--lane-width-search M] [--no-progress]"):
+        ("synopsis", "the usage synopsis"),
 }
 
 

@@ -56,9 +56,12 @@ def test_perceive_with_a_geometry_file(tmp_path: Path, capsys) -> None:  # type:
     known = sum(int(r["known"]) for r in rows)
     said = capsys.readouterr().out
     assert f"20 frames, lane pose known in {known} " in said
-    assert "camera pitch corrected by +0.0 deg" in said  # 20 frames: too few to move it
+    # 20 frames: too few to move the pitch; the lane width given is kept (no search)
+    assert "camera pitch corrected by +0.0 deg, lane width 0.210 m" in said
     assert main(["perceive", "--video", str(video), "--pitch-search", "nan"]) == 2
     assert "--pitch-search" in capsys.readouterr().err
+    assert main(["perceive", "--video", str(video), "--lane-width-search", "-1"]) == 2
+    assert "--lane-width-search" in capsys.readouterr().err
     geo.write_text("lane_width = 0.21\nlane_widht = 0.2\n")  # a typo is named
     assert main(["perceive", "--video", str(video), "--geometry", str(geo)]) == 2
     assert "lane_widht" in capsys.readouterr().err

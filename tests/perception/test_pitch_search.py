@@ -9,10 +9,15 @@ import numpy as np
 import pytest
 
 from fepilot.perception.estimator import LanePoseEstimator
-from fepilot.perception.pitch_search import PitchSearch, PitchSearchConfig
+from fepilot.perception.pitch_search import (
+    LaneWidthSearch,
+    LaneWidthSearchConfig,
+    PitchSearch,
+    PitchSearchConfig,
+)
 from fepilot.rover.camera import CameraCalibration, CameraMount
 from fepilot.sim.camera import Camera, Effects
-from fepilot.sim.track import Track, wrap_angle
+from fepilot.sim.track import Track, TrackGeometry, wrap_angle
 
 
 def climb(search: PitchSearch, agreement, rounds: int, rng: np.random.Generator,
@@ -70,6 +75,11 @@ def test_grid_ends_and_abandoned_rounds() -> None:
     search.record(None)  # no votes: the round is dropped
     assert search.due() == (search.index, True)
     assert PitchSearch(PitchSearchConfig(span_deg=0.0)).due() is None
+    width = LaneWidthSearch()
+    np.testing.assert_allclose(width.candidates, [-0.03, -0.02, -0.01, 0.0, 0.01, 0.02, 0.03])
+    assert width.offset_m == 0.0
+    with pytest.raises(ValueError):
+        LaneWidthSearchConfig(span_m=0.5)
     with pytest.raises(ValueError):
         PitchSearchConfig(step_deg=0.0)
 
@@ -91,11 +101,13 @@ def test_pitched_is_the_calibration_of_the_turned_mount() -> None:
 
 
 def drive(calibration: CameraCalibration, camera: Camera, search: PitchSearchConfig | None,
-          frames: int) -> tuple[np.ndarray, LanePoseEstimator]:
-    """A plain video of the default loop (no motion given), weaving +-4 cm / +-0.25 rad at
-    0.22 m/s, 20 fps; rows (curve, |d err|, |phi err|) after the first 10 s."""
-    track = Track.loop()
-    est = LanePoseEstimator(calibration, pitch_search=search)
+          frames: int, track: Track | None = None,
+          width_search: LaneWidthSearchConfig | None = None
+          ) -> tuple[np.ndarray, LanePoseEstimator]:
+    """A plain video of a loop (default the paper's; no motion given), weaving +-4 cm /
+    +-0.25 rad at 0.22 m/s, 20 fps; rows (curve, |d err|, |phi err|) after the first 10 s."""
+    track = track or Track.loop()
+    est = LanePoseEstimator(calibration, pitch_search=search, lane_width_search=width_search)
     rows = []
     for i in range(frames):
         t = 0.05 * i
@@ -136,3 +148,24 @@ def test_a_mount_that_moved_is_corrected_on_our_renderer() -> None:
     s_on, s_off = exact_on[:, 0] == 0, exact_off[:, 0] == 0
     assert np.median(exact_on[s_on, 2]) <= np.median(exact_off[s_off, 2]) + 0.005
     assert np.median(exact_on[s_on, 1]) <= np.median(exact_off[s_off, 1]) + 0.002
+
+
+def test_a_lane_wider_than_assumed_is_found_on_our_renderer() -> None:
+    """A 0.235 m lane seen with the default 0.21 m geometry: the lane-width search (scoring
+    every frame) ends within a step of +0.025 m and the lateral error shrinks; on a lane of
+    the assumed width it stays within a step of 0."""
+    camera = Camera(effects=Effects.none())
+    fast = LaneWidthSearchConfig(every=1)
+    no_pitch = PitchSearchConfig(span_deg=0.0)
+
+    def run(lane_width: float, search: LaneWidthSearchConfig) -> tuple[np.ndarray, float]:
+        rows, est = drive(camera.calibration, camera, no_pitch, 300,
+                          Track.loop(TrackGeometry(lane_width=lane_width)), search)
+        return rows[:, 1], est.filter.geometry.lane_width - 0.21
+
+    wide_on, found = run(0.235, fast)
+    wide_off, _ = run(0.235, LaneWidthSearchConfig(span_m=0.0))
+    assert 0.015 - 1e-9 <= found <= 0.035 + 1e-9
+    assert np.median(wide_on) < np.median(wide_off)
+    _, kept = run(0.21, fast)
+    assert abs(kept) <= 0.01 + 1e-9

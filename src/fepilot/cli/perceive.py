@@ -27,6 +27,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--pitch-search", type=float, default=2.0, metavar="DEG",
                    help="largest correction of the calibration's camera pitch searched "
                    "online, deg (0: trust the calibration; default 2)")
+    p.add_argument("--lane-width-search", type=float, default=None, metavar="M",
+                   help="largest correction of the lane width searched online, m (0: trust "
+                   "the geometry; default 0.03, or 0 with --geometry)")
     p.add_argument("--show", action="store_true", help="show an overlay window")
     p.add_argument("--overlay", help="write the overlay to this video (.avi/.mp4) or, for a "
                    "name ending in .png, the last overlay frame")
@@ -42,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fepilot.perception.estimator import LanePoseEstimator
     from fepilot.perception.overlay import draw_overlay
-    from fepilot.perception.pitch_search import PitchSearchConfig
+    from fepilot.perception.pitch_search import LaneWidthSearchConfig, PitchSearchConfig
     from fepilot.perception.votes import LaneGeometry
     from fepilot.rover.camera import CameraCalibration
 
@@ -59,8 +62,13 @@ def run(args: argparse.Namespace) -> int:
     fps = fps if 0 < fps < 1000 else 30.0
     if not (math.isfinite(args.pitch_search) and 0 <= args.pitch_search <= 10):
         raise ValueError(f"--pitch-search must be in [0, 10] deg, got {args.pitch_search}")
+    width = (args.lane_width_search if args.lane_width_search is not None
+             else 0.0 if geometry is not None else LaneWidthSearchConfig().span_m)
+    if not (math.isfinite(width) and 0 <= width <= 0.1):
+        raise ValueError(f"--lane-width-search must be in [0, 0.1] m, got {width}")
     est = LanePoseEstimator(cal, geometry,
-                            pitch_search=PitchSearchConfig(span_deg=args.pitch_search))
+                            pitch_search=PitchSearchConfig(span_deg=args.pitch_search),
+                            lane_width_search=LaneWidthSearchConfig(span_m=width))
     out_f = open(args.out, "w", newline="") if args.out else None
     writer = csv.writer(out_f) if out_f else None
     if writer:
@@ -120,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         print("fepilot perceive: no frames read", file=sys.stderr)
         return 1
     print(f"fepilot perceive: {n} frames, lane pose known in {n_known} ({n_known / n:.0%}), "
-          f"camera pitch corrected by {est.pitch_search.correction_deg:+.1f} deg"
+          f"camera pitch corrected by {est.pitch_search.correction_deg:+.1f} deg, lane width "
+          f"{est.filter.geometry.lane_width:.3f} m"
           + (f"; estimates in {args.out}" if args.out else ""))
     return 0

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import cv2
@@ -18,7 +18,12 @@ from fepilot.perception.lane_filter import (
     LaneGeometry,
 )
 from fepilot.perception.odometry import FloorOdometry
-from fepilot.perception.pitch_search import PitchSearch, PitchSearchConfig
+from fepilot.perception.pitch_search import (
+    LaneWidthSearch,
+    LaneWidthSearchConfig,
+    PitchSearch,
+    PitchSearchConfig,
+)
 from fepilot.rover.camera import CameraCalibration
 
 FloatArray = NDArray[np.float64]
@@ -74,12 +79,17 @@ class LanePoseEstimator:
     filter_config : LaneFilterConfig, optional
     pitch_search : PitchSearchConfig, optional
         The online correction of the calibration's pitch (``PitchSearch``; ``span_deg=0``
-        turns it off). The correction found is kept by ``reset``.
+        turns it off).
+    lane_width_search : LaneWidthSearchConfig, optional
+        The online correction of the geometry's lane width (``LaneWidthSearch``;
+        ``span_m=0`` turns it off). Both corrections are kept by ``reset``.
 
     Attributes
     ----------
     pitch_search : PitchSearch
         Its state; ``pitch_search.correction_deg`` is the correction in use.
+    lane_width_search : LaneWidthSearch
+        Its state; ``filter.geometry.lane_width`` is the lane width in use.
     """
 
     def __init__(
@@ -89,6 +99,7 @@ class LanePoseEstimator:
         detector: DetectorConfig | None = None,
         filter_config: LaneFilterConfig | None = None,
         pitch_search: PitchSearchConfig | None = None,
+        lane_width_search: LaneWidthSearchConfig | None = None,
     ) -> None:
         self.calibration = calibration or CameraCalibration.default()
         self.detector_config = detector or DetectorConfig()
@@ -98,6 +109,11 @@ class LanePoseEstimator:
         self._detector = LineDetector(self.detector_config)
         self.pitch_search = PitchSearch(pitch_search)
         self._round: tuple[Segments, int, tuple[float, float]] | None = None
+        self.lane_width_search = LaneWidthSearch(lane_width_search)
+        g = self.filter.geometry
+        self._geometries = [replace(g, lane_width=g.lane_width + float(o))
+                            for o in self.lane_width_search.candidates]
+        self._width_round: tuple[GroundSegments, int, tuple[float, float]] | None = None
         self.segments = Segments.empty()
         self.ground = GroundSegments(np.zeros((0, 2, 2)), np.zeros(0, np.int64),
                                      np.zeros(0, bool), np.zeros(0))
@@ -106,8 +122,9 @@ class LanePoseEstimator:
         """Forget the belief (uniform, unknown) and the measured speed (the pitch correction
         found is kept: it belongs to the camera)."""
         self.filter.reset()
-        self._round = None
+        self._round = self._width_round = None
         self.pitch_search.abandon()
+        self.lane_width_search.abandon()
         if self._size is not None:
             self._odometry.reset()
 
@@ -240,6 +257,7 @@ class LanePoseEstimator:
         e = self.filter.estimate()
         if e.known:
             self._search_pitch((e.d, e.phi))
+            self._search_lane_width((e.d, e.phi))
         return LaneEstimate(e.d, e.phi, e.confidence, e.known, e.curvature, len(self.segments))
 
     def _search_pitch(self, mode: tuple[float, float]) -> None:
@@ -256,6 +274,21 @@ class LanePoseEstimator:
         score = self.filter.agreement(ground, shape, ref)
         if self.pitch_search.record(score):
             self._floor = self._floors[self.pitch_search.index]
+
+    def _search_lane_width(self, mode: tuple[float, float]) -> None:
+        """Score this frame's candidate of the lane-width search (``LaneWidthSearch``) on the
+        floor segments of the frame its round started with; switch the filter's geometry
+        when the correction changes."""
+        due = self.lane_width_search.due()
+        if due is None:
+            return
+        j, start = due
+        if start or self._width_round is None:
+            self._width_round = (self.ground, self.filter.shape, mode)
+        ground, shape, ref = self._width_round
+        score = self.filter.agreement(ground, shape, ref, self._geometries[j])
+        if self.lane_width_search.record(score):
+            self.filter.geometry = self._geometries[self.lane_width_search.index]
 
     @property
     def masks(self) -> dict[str, NDArray[np.uint8]]:

@@ -421,18 +421,20 @@ class HistogramLaneFilter:
         self.last_votes = total
         return total
 
-    def agreement(self, segs: GroundSegments, shape: int, ref: tuple[float, float]
-                  ) -> float | None:
+    def agreement(self, segs: GroundSegments, shape: int, ref: tuple[float, float],
+                  geometry: LaneGeometry | None = None) -> float | None:
         """How well a frame's floor segments agree on one pose under road shape ``shape``:
         the peak of their vote histogram, smoothed by the vote kernel, over their total vote
         (in (0, 1]; None when they cast fewer than ``min_votes``). ``ref`` (d, phi) places
-        segments beyond an entered curve, as in ``update``. The belief is not changed
-        (the pitch search's score: docs/perception.md, "The calibration's pitch")."""
+        segments beyond an entered curve, as in ``update``; ``geometry`` replaces the
+        filter's paint geometry (its lane and line widths; default the filter's). The belief
+        is not changed (the pitch and lane-width searches' score: docs/perception.md, "The
+        calibration's pitch")."""
         c = self.config
         if len(segs.color) == 0:
             return None
-        sf = SegmentFrame.build(segs, self.geometry, c.range_max, c.max_segment_heading,
-                                c.range_scale, c.other_lane_weight)
+        sf = SegmentFrame.build(segs, geometry or self.geometry, c.range_max,
+                                c.max_segment_heading, c.range_scale, c.other_lane_weight)
         sf = sf.select(sf.weight_any > 0)
         v = self._table.evaluate(sf, np.array([shape], np.int64), ref)
         hist = self._splat(v.d, v.phi, (v.ok & v.use) * sf.weight)[0]
