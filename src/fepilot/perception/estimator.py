@@ -138,14 +138,14 @@ class LanePoseEstimator:
                              np.arange(c.proc_height, dtype=np.float64))
         uv = self._to_frame(np.column_stack([uu.ravel(), vv.ravel()]))
         shape = (c.proc_height, c.proc_width)
+        g, ok = self._cal.image_to_ground(uv)
         self._floors: list[_Floor] = []
         for delta in self.pitch_search.candidates_deg:  # one table per pitch correction
             cal = self._cal.pitched(float(delta))
-            gd, okd = cal.image_to_ground(uv)
+            gd, okd = (g, ok) if cal is self._cal else cal.image_to_ground(uv)
             self._floors.append(_Floor(gd.reshape(*shape, 2).astype(np.float32),
                                        okd.reshape(shape).copy(), cal))
         self._floor = self._floors[self.pitch_search.index]
-        g, ok = self._cal.image_to_ground(uv)
         self._orient = self._orientation(g.reshape(*shape, 2), ok)  # of the calibration
         reach = self.filter.config.range_max + 0.1
         ok &= (g[:, 0] > 0) & (np.hypot(g[:, 0], g[:, 1]) <= reach)
@@ -267,8 +267,9 @@ class LanePoseEstimator:
         if due is None:
             return
         j, start = due
-        if start or self._round is None:  # a round keeps the segments of its first frame
+        if start:  # a round keeps the segments of its first frame
             self._round = (self.segments, self.filter.shape, mode)
+        assert self._round is not None  # a round always starts with its first frame
         segs, shape, ref = self._round
         ground = self.ground if start else self._project(segs, self._floors[j])  # same floor
         score = self.filter.agreement(ground, shape, ref)
@@ -283,8 +284,9 @@ class LanePoseEstimator:
         if due is None:
             return
         j, start = due
-        if start or self._width_round is None:
+        if start:
             self._width_round = (self.ground, self.filter.shape, mode)
+        assert self._width_round is not None
         ground, shape, ref = self._width_round
         score = self.filter.agreement(ground, shape, ref, self._geometries[j])
         if self.lane_width_search.record(score):
