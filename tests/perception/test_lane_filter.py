@@ -13,7 +13,7 @@ from fepilot.perception.lane_filter import (
 )
 from fepilot.perception.road_shape import RoadShapes
 from fepilot.perception.votes import SegmentFrame, shape_votes
-from fepilot.sim.track import Track
+from fepilot.sim.track import Track, TrackGeometry
 
 
 def _segments_of_straight_lane(d: float, phi: float, g: LaneGeometry) -> GroundSegments:
@@ -37,7 +37,7 @@ def test_straight_votes_are_exact() -> None:
     g = LaneGeometry(other_lane=False)
     seg = _segments_of_straight_lane(0.03, 0.2, g)
     d, phi, w = votes(seg, g, LaneFilterConfig())
-    k0 = list(g.curvatures).index(0.0)
+    k0 = list(g.lane_curvatures).index(0.0)
     np.testing.assert_allclose(d[k0], 0.03, atol=1e-9)
     np.testing.assert_allclose(phi[k0], 0.2, atol=1e-9)
     assert (w[k0] > 0).all()
@@ -69,7 +69,8 @@ def test_no_votes_becomes_unknown() -> None:
     assert not f.estimate().known
 
 
-def _edge_segments(tr: Track, x: float, y: float, th: float, s0: float) -> GroundSegments:
+def _edge_segments(tr: Track, x: float, y: float, th: float, s0: float,
+                   reach: float = 0.55) -> GroundSegments:
     # independent: short chords of the four paint edges, from the track's own geometry
     g = tr.geometry
     yw, W, ww = g.yellow_width, g.lane_width, g.white_width
@@ -78,7 +79,7 @@ def _edge_segments(tr: Track, x: float, y: float, th: float, s0: float) -> Groun
     R = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
     pts, col, left = [], [], []
     for e, c, pl in edges:
-        for s in np.arange(s0 + 0.12, s0 + 0.55, 0.04):
+        for s in np.arange(s0 + 0.12, s0 + reach, 0.02 if reach < 0.4 else 0.04):
             a, _ = tr.centre_point(np.array([s, s + 0.004]), e)  # chord sagitta < 0.01 mm
             pts.append((a - np.array([x, y])) @ R.T)
             col.append(c)
@@ -209,22 +210,60 @@ def test_geometry_files(tmp_path) -> None:
     g = LaneGeometry.load(j)
     off = 0.013 + 0.11  # half the yellow line plus half the lane
     # right-hand traffic: left turns on the outer radius, right turns on the inner one
-    np.testing.assert_allclose(sorted(g.curvatures),
+    np.testing.assert_allclose(sorted(g.lane_curvatures),
                                [-1 / (0.2925 - off), 0.0, 1 / (0.2925 + off)])
     t = tmp_path / "g.toml"
     t.write_text("lane_width = 0.2\ncurvatures = [0.0, 2.5]\nother_lane = false\n")
     g = LaneGeometry.load(t)
-    assert g.curvatures == (0.0, 2.5) and g.other_lane is False and LaneGeometry().other_lane
+    assert g.lane_curvatures == (0.0, 2.5) and g.other_lane is False and LaneGeometry().other_lane
     t.write_text("lane_widht = 0.2\n")
     with pytest.raises(ValueError, match="lane_widht"):
         LaneGeometry.load(t)
     t.write_text("lane_width = [\n")
     with pytest.raises(ValueError, match="TOML"):
         LaneGeometry.load(t)
-    # the paper's loop, given by its corner radius, is the default set of curvatures
-    np.testing.assert_allclose(
-        sorted(LaneGeometry.from_dict({"corner_radius": 0.30}).curvatures),
-        sorted(LaneGeometry().curvatures), atol=0.01)
+    t.write_text("curvatures = [0.0, 2.5]\ncorner_radius = 0.3\n")
+    with pytest.raises(ValueError, match="not both"):
+        LaneGeometry.load(t)
+    with pytest.raises(ValueError, match="corner_radius"):
+        LaneGeometry(corner_radius=0.1)  # inside the lane's own offset from the road centre
+    # the paper's loop: 0.30 m corners, a 0.21 m lane and a 0.024 m yellow line put the lane
+    # centre on radii 0.30 - 0.117 = 0.183 m (right turns) and 0.30 + 0.117 = 0.417 m
+    np.testing.assert_allclose(LaneGeometry(corner_radius=0.30).lane_curvatures,
+                               [-1 / 0.183, 0.0, 1 / 0.417])
+
+
+@pytest.mark.parametrize("clockwise", [True, False])
+def test_lane_curvatures_follow_the_lane_width(clockwise: bool) -> None:
+    # a loop with a wide lane: the simulator's track says how tightly the right lane turns;
+    # the geometry with that lane width says the same, and a filter given it (as the
+    # lane-width search does) votes exactly on the curve
+    tg = TrackGeometry(lane_width=0.23, yellow_width=0.026, corner_radius=0.31)
+    tr = Track.loop(tg, clockwise=clockwise)
+    s = float(tr.s0[1]) + 0.01  # at the start of the first corner
+    x, y, th = tr.pose_at(s, 0.01, 0.05)
+    truth = tr.lane_pose(x, y, th)
+    g = LaneGeometry(lane_width=0.23, yellow_width=0.026, white_width=tg.white_width,
+                     corner_radius=0.31, other_lane=False)
+    k = [c for c in g.lane_curvatures if np.sign(c) == np.sign(truth.curvature)]
+    np.testing.assert_allclose(k, [truth.curvature], rtol=1e-9)
+    f = HistogramLaneFilter(LaneGeometry(corner_radius=0.31, other_lane=False))  # 0.21 m lane
+    prob = f.shapes.prob.copy()
+    f.geometry = g
+    np.testing.assert_array_equal(f.shapes.prob, prob)  # the belief over shapes is kept
+    assert np.isclose(f.shapes.k1, truth.curvature, rtol=1e-9).any()
+    segs = _edge_segments(tr, x, y, th, truth.s, reach=0.27)  # within the quarter turn
+    sf = SegmentFrame.build(segs, g, 1.0, 1.5)
+    kk = np.array([truth.curvature])
+    d, phi, ok = shape_votes(sf, kk, kk, np.array([np.inf]), ref=(truth.d, truth.phi))
+    assert ok[0].sum() > 0.8 * ok.shape[1]
+    np.testing.assert_allclose(d[0][ok[0]], truth.d, atol=2e-4)
+    np.testing.assert_allclose(phi[0][ok[0]], truth.phi, atol=2e-3)
+    for _ in range(3):
+        f.update(segs)
+    e = f.estimate()
+    assert f.curvature == pytest.approx(truth.curvature, rel=1e-9)
+    assert abs(e.d - truth.d) < 0.01 and abs(e.phi - truth.phi) < 0.05
 
 
 def test_far_white_line_votes_for_the_true_pose() -> None:
@@ -325,9 +364,9 @@ def test_the_exit_straight_tells_where_a_hidden_curve_begins() -> None:
     # approaching a tight right turn, the frame shows only the curve and the straight after
     # it: the curve alone fixes the pose only up to where it begins (every change point
     # nearer than the segments explains it by a rotated pose), the exit straight does not
-    k, lc, d, phi = -5.46, 0.12, 0.0, 0.1
-    R = 1 / abs(k)
     g = LaneGeometry(other_lane=False)
+    k, lc, d, phi = g.lane_curvatures[0], 0.12, 0.0, 0.1  # the inner (right) turn
+    R = 1 / abs(k)
     W = g.lane_width
     rot = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])  # lane -> robot
 
@@ -375,7 +414,7 @@ def test_the_exit_straight_tells_where_a_hidden_curve_begins() -> None:
 def test_curve_joins_vote_through_an_s_bend() -> None:
     # a left curve under the robot turning into a right curve 0.15 m ahead (an S-bend); the
     # paint edges from the arcs' own parametrization, seen from the robot at (d, phi)
-    g = LaneGeometry(other_lane=False, curve_joins=True)
+    g = LaneGeometry(other_lane=False, curve_joins=True, curvatures=(-5.46, 0.0, 2.4))
     k1, k2, lc, d, phi = 2.4, -5.46, 0.15, 0.02, 0.1
     near, far = g.transition_types()
     assert {(2.4, -5.46), (-5.46, 2.4)} <= set(zip(near.tolist(), far.tolist(), strict=True))

@@ -202,7 +202,7 @@ class HistogramLaneFilter:
 
     def __init__(self, geometry: LaneGeometry | None = None,
                  config: LaneFilterConfig | None = None) -> None:
-        self.geometry = geometry or LaneGeometry()
+        self._geometry = geometry or LaneGeometry()
         self.config = config or LaneFilterConfig()
         c = self.config
         self.n_d = round((c.d_range[1] - c.d_range[0]) / c.delta_d)
@@ -210,12 +210,8 @@ class HistogramLaneFilter:
         self.d_centres = c.d_range[0] + (np.arange(self.n_d) + 0.5) * c.delta_d  # (n_d,)
         self.phi_centres = c.phi_range[0] + (np.arange(self.n_phi) + 0.5) * c.delta_phi
         self._D, self._P = np.meshgrid(self.d_centres, self.phi_centres, indexing="ij")
-        near, far = self.geometry.transition_types()
-        self.shapes = RoadShapes(np.array(self.geometry.curvatures, dtype=np.float64), near,
-                                 far, c.change_step, round(c.change_max / c.change_step),
-                                 c.change_rate, c.shape_jump, c.shape_blur)
-        self._table = ShapeTable(self.shapes.k1, self.shapes.k2, self.shapes.lc,
-                                 self.geometry.curve_angle)
+        self._tables: dict[tuple[object, ...], tuple[RoadShapes, ShapeTable]] = {}
+        self.shapes, self._table = self._shapes_of(self.geometry)
         # fixed per-frame geometry: the grid's cell indices and the Gaussian kernels (as
         # cv2.GaussianBlur builds them, applied by the cheaper cv2.sepFilter2D)
         self._cols = np.broadcast_to(np.arange(self.n_phi, dtype=np.float64),
@@ -234,6 +230,43 @@ class HistogramLaneFilter:
         self.blind = self.config.max_blind_steps + 1
         self.informed = False  # whether the belief has been updated since the reset
         self.last_votes = 0.0
+
+    @property
+    def geometry(self) -> LaneGeometry:
+        """The lane geometry the votes use. Assigning one whose road shapes have the same
+        structure (the same number of curvatures, the same transitions) keeps the belief over
+        the shapes and re-evaluates them with the new curvatures (a lane width found online
+        moves the curves: ``LaneGeometry.lane_curvatures``); another structure resets it."""
+        return self._geometry
+
+    @geometry.setter
+    def geometry(self, value: LaneGeometry) -> None:
+        self._geometry = value
+        shapes, self._table = self._shapes_of(value)
+        if shapes is self.shapes:
+            return
+        if shapes.H == self.shapes.H:
+            shapes.prob = self.shapes.prob
+            self.curvature = float(shapes.k1[self.shape])
+        else:
+            shapes.reset()
+            self.shape = int(np.argmin(np.abs(shapes.k1[: shapes.K])))
+            self.curvature = 0.0
+        self.shapes = shapes
+
+    def _shapes_of(self, geometry: LaneGeometry) -> tuple[RoadShapes, ShapeTable]:
+        """The road-shape hypotheses of a geometry and their piece table (cached: they depend
+        only on its curvatures and curve angle)."""
+        key = (geometry.lane_curvatures, geometry.curve_angle, geometry.curve_joins)
+        if key not in self._tables:
+            c = self.config
+            near, far = geometry.transition_types()
+            shapes = RoadShapes(np.array(key[0], dtype=np.float64), near, far, c.change_step,
+                                round(c.change_max / c.change_step), c.change_rate,
+                                c.shape_jump, c.shape_blur)
+            self._tables[key] = (shapes, ShapeTable(shapes.k1, shapes.k2, shapes.lc,
+                                                    geometry.curve_angle))
+        return self._tables[key]
 
     @property
     def belief(self) -> FloatArray:
@@ -427,16 +460,22 @@ class HistogramLaneFilter:
         the peak of their vote histogram, smoothed by the vote kernel, over their total vote
         (in (0, 1]; None when they cast fewer than ``min_votes``). ``ref`` (d, phi) places
         segments beyond an entered curve, as in ``update``; ``geometry`` replaces the
-        filter's paint geometry (its lane and line widths; default the filter's). The belief
+        filter's geometry (its lane and line widths and the curvatures they give; default the
+        filter's; its road shapes must have the filter's structure). The belief
         is not changed (the pitch and lane-width searches' score: docs/perception.md, "The
         calibration's pitch")."""
         c = self.config
         if len(segs.color) == 0:
             return None
-        sf = SegmentFrame.build(segs, geometry or self.geometry, c.range_max,
-                                c.max_segment_heading, c.range_scale, c.other_lane_weight)
+        g = geometry or self.geometry
+        shapes, table = self._shapes_of(g)
+        if shapes.H != self.shapes.H:
+            raise ValueError("agreement: the geometry's road shapes differ in structure from "
+                             "the filter's")
+        sf = SegmentFrame.build(segs, g, c.range_max, c.max_segment_heading, c.range_scale,
+                                c.other_lane_weight)
         sf = sf.select(sf.weight_any > 0)
-        v = self._table.evaluate(sf, np.array([shape], np.int64), ref)
+        v = table.evaluate(sf, np.array([shape], np.int64), ref)
         hist = self._splat(v.d, v.phi, (v.ok & v.use) * sf.weight)[0]
         total = float(hist.sum())
         if total < c.min_votes:
@@ -537,10 +576,10 @@ class HistogramLaneFilter:
 def votes(segs: GroundSegments, geometry: LaneGeometry, cfg: LaneFilterConfig
           ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Votes (d, phi) and weights, (K, N), of the segments under each pure piece of
-    ``geometry.curvatures`` (in that order)."""
+    ``geometry.lane_curvatures`` (in that order)."""
     sf = SegmentFrame.build(segs, geometry, cfg.range_max, cfg.max_segment_heading,
                             cfg.range_scale, cfg.other_lane_weight)
-    k = np.array(geometry.curvatures, dtype=np.float64)
+    k = np.array(geometry.lane_curvatures, dtype=np.float64)
     d, phi, ok = shape_votes(sf, k, k, np.full(len(k), math.inf))
     return d, phi, np.where(ok, sf.weight[None, :], 0.0)
 

@@ -46,16 +46,21 @@ class LaneGeometry:
     dash_on, dash_off : float
         Yellow dash and gap lengths, m (documentation of the expected pattern; the vote does
         not need them).
+    corner_radius : float
+        Radius of the road's centre line (the middle of the yellow line) in its
+        quarter-circle corners, m (Duckietown's tiles: half their 0.585 m side, 0.2925; the
+        paper's loop: 0.30). The robot drives in the right lane (right-hand traffic), so a
+        left turn is always the outer lane of its corner and a right turn the inner one: the
+        lane centre turns left on radius R + o and right on R - o, o = yellow_width / 2 +
+        lane_width / 2 (``lane_curvatures``; a right turn on the outer radius or a left turn
+        on the inner one cannot occur, and leaving them out removes the heading / curvature
+        ambiguity they would add). The lane curvatures thus follow the lane width: a lane
+        width found online (``LaneWidthSearch``) also corrects the curves.
     curvatures : tuple of float
         Curvatures of the right-lane centre line the road is made of, 1/m (left turns
-        positive). The robot drives in the right lane (right-hand traffic), so a left turn
-        is always the outer lane of its corner and a right turn the inner one: the default,
-        for the paper's 0.30 m corners (and, within 0.3 1/m, Duckietown's 0.2925 m tiles),
-        is straights (0), left turns 1 / 0.417 m = 2.4 and right turns -1 / 0.183 m = -5.46.
-        (A right turn on the outer radius or a left turn on the inner one cannot occur, and
-        leaving them out removes the heading / curvature ambiguity they would add.)
-        Straights and curves alternate: a straight may turn into any curve, a curve into a
-        straight.
+        positive), given explicitly (``corner_radius`` is then not used); empty (the
+        default): from ``corner_radius``. Straights and curves alternate: a straight may
+        turn into any curve, a curve into a straight.
     curve_angle : float
         How far a curve turns, rad (quarter circles: pi / 2, as Duckietown's tiles and the
         paper's loop); ``inf``: unknown. A curve seen entering ahead then ends that far on,
@@ -78,7 +83,8 @@ class LaneGeometry:
     yellow_width: float = 0.024
     dash_on: float = 0.1
     dash_off: float = 0.1
-    curvatures: tuple[float, ...] = (-5.46, 0.0, 2.4)
+    corner_radius: float = 0.2925
+    curvatures: tuple[float, ...] = ()
     curve_angle: float = math.pi / 2
     other_lane: bool = True
     curve_joins: bool = False
@@ -88,10 +94,17 @@ class LaneGeometry:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"LaneGeometry.{name} must be positive, got {v!r}")
-        if not self.curvatures or not all(map(math.isfinite, self.curvatures)):
-            raise ValueError("LaneGeometry.curvatures must be a non-empty list of numbers")
-        if len(set(self.curvatures)) != len(self.curvatures):
-            raise ValueError("LaneGeometry.curvatures must not repeat a value")
+        if self.curvatures:
+            if not all(isinstance(k, (int, float)) and math.isfinite(k) for k in self.curvatures):
+                raise ValueError("LaneGeometry.curvatures must be a list of numbers")
+            if len(set(self.curvatures)) != len(self.curvatures):
+                raise ValueError("LaneGeometry.curvatures must not repeat a value")
+        else:
+            off = self.lane_offset
+            if not (isinstance(self.corner_radius, (int, float))
+                    and math.isfinite(self.corner_radius) and self.corner_radius > off):
+                raise ValueError(f"LaneGeometry.corner_radius must exceed {off:.3f} m (half the "
+                                 f"lane plus half the yellow line), got {self.corner_radius!r}")
         for name in ("other_lane", "curve_joins"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"LaneGeometry.{name} must be true or false, got "
@@ -100,29 +113,28 @@ class LaneGeometry:
             raise ValueError(f"LaneGeometry.curve_angle must be positive (inf: unknown), got "
                              f"{self.curve_angle!r}")
 
+    @property
+    def lane_offset(self) -> float:
+        """Distance of the lane centre from the road centre line, m: yellow_width / 2 +
+        lane_width / 2."""
+        return 0.5 * self.yellow_width + 0.5 * self.lane_width
+
+    @property
+    def lane_curvatures(self) -> tuple[float, ...]:
+        """The curvatures in use, 1/m: ``curvatures`` if given, else the inner right turn,
+        the straight and the outer left turn of ``corner_radius``: (-1 / (R - o), 0,
+        1 / (R + o)), o = ``lane_offset``."""
+        if self.curvatures:
+            return tuple(float(k) for k in self.curvatures)
+        r, off = self.corner_radius, self.lane_offset
+        return (-1.0 / (r - off), 0.0, 1.0 / (r + off))
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LaneGeometry:
-        """Build from a mapping; an unknown key is an error that names it.
-
-        Instead of ``curvatures`` the mapping may give ``corner_radius``: the radius of the
-        road's centre line (the yellow line) in its quarter-circle corners, m (Duckietown
-        tiles: 0.2925). The right lane's centre then turns left on radius R + (yellow_width / 2
-        + lane_width / 2) (the outer lane) and right on R - (...) (the inner lane), plus
-        straights.
-        """
-        data = dict(data)
-        radius = data.pop("corner_radius", None)
-        if radius is not None:
-            if "curvatures" in data:
-                raise ValueError("LaneGeometry: give curvatures or corner_radius, not both")
-            base: LaneGeometry = from_dict(cls, data)
-            off = 0.5 * base.yellow_width + 0.5 * base.lane_width  # lane centre from road centre
-            r = float(radius)
-            if not (math.isfinite(r) and r > off):
-                raise ValueError(f"LaneGeometry.corner_radius must exceed {off:.3f} m "
-                                 f"(half the lane plus half the yellow line), got {radius!r}")
-            k_out, k_in = 1.0 / (r + off), 1.0 / (r - off)
-            data["curvatures"] = (-k_in, 0.0, k_out)
+        """Build from a mapping; an unknown key is an error that names it; ``curvatures`` and
+        ``corner_radius`` exclude each other."""
+        if "curvatures" in data and "corner_radius" in data:
+            raise ValueError("LaneGeometry: give curvatures or corner_radius, not both")
         out: LaneGeometry = from_dict(cls, data)
         return out
 
@@ -147,11 +159,11 @@ class LaneGeometry:
         """Curvature before and after each possible change point, (T,) each.
 
         Entries straight -> curve first, then exits curve -> straight (none without a 0 in
-        ``curvatures``), then, with ``curve_joins``, every curve -> other curve.
+        ``lane_curvatures``), then, with ``curve_joins``, every curve -> other curve.
         """
-        if 0.0 not in self.curvatures:
+        if 0.0 not in self.lane_curvatures:
             return np.zeros(0), np.zeros(0)
-        curves = [k for k in self.curvatures if k != 0.0]
+        curves = [k for k in self.lane_curvatures if k != 0.0]
         near = [0.0] * len(curves) + curves
         far = curves + [0.0] * len(curves)
         if self.curve_joins:  # curve -> curve (S-bends), after the others
