@@ -60,8 +60,11 @@ class OdometryConfig:
         Smallest RMS forward derivative of the patch (grey levels a pixel) measured with.
     v_max : float
         Largest speed measured, m/s.
-    smoothing : float
-        Weight of a new accepted measurement in the running speed (0..1].
+    time_constant : float
+        Time constant of the running speed, s: an accepted measurement v after dt moves it
+        by (1 - exp(-dt / time_constant)) (v - speed), a first-order low-pass of the
+        measurements (a robot's speed changes over tenths of a second; one measurement is
+        noisy to a few cm/s); 0 keeps the last measurement.
     """
 
     resolution: float = 0.005
@@ -75,7 +78,7 @@ class OdometryConfig:
     min_contrast: float = 0.01
     min_texture: float = 0.5
     v_max: float = 1.0
-    smoothing: float = 0.25
+    time_constant: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("resolution", "length", "half_width", "v_max"):
@@ -88,8 +91,8 @@ class OdometryConfig:
             raise ValueError("OdometryConfig: turns and lateral must be >= 0")
         if not 0 <= self.min_peak <= 1:
             raise ValueError("OdometryConfig.min_peak must be in [0, 1]")
-        if not 0 < self.smoothing <= 1:
-            raise ValueError("OdometryConfig.smoothing must be in (0, 1]")
+        if not (math.isfinite(self.time_constant) and self.time_constant >= 0):
+            raise ValueError("OdometryConfig.time_constant must be finite and >= 0")
 
 
 class FloorOdometry:
@@ -204,6 +207,8 @@ class FloorOdometry:
         v = shift * c.resolution / dt  # the floor comes to nearer (lower) rows
         if self.peak >= c.min_peak and distinct and -0.05 <= v <= c.v_max:
             v = max(v, 0.0)  # a few cm/s backwards: standing still, measured with noise
-            self.speed = v if self.speed is None else (1 - c.smoothing) * self.speed \
-                + c.smoothing * v
+            if self.speed is None or c.time_constant == 0:
+                self.speed = v
+            else:  # first-order low-pass with time constant tau
+                self.speed += -math.expm1(-dt / c.time_constant) * (v - self.speed)
         return self.speed
