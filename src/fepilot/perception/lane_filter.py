@@ -245,7 +245,7 @@ class HistogramLaneFilter:
         shapes, self._table = self._shapes_of(value)
         if shapes is self.shapes:
             return
-        if shapes.H == self.shapes.H:
+        if _same_structure(shapes, self.shapes):
             shapes.prob = self.shapes.prob
             self.curvature = float(shapes.k1[self.shape])
         else:
@@ -469,7 +469,7 @@ class HistogramLaneFilter:
             return None
         g = geometry or self.geometry
         shapes, table = self._shapes_of(g)
-        if shapes.H != self.shapes.H:
+        if not _same_structure(shapes, self.shapes):
             raise ValueError("agreement: the geometry's road shapes differ in structure from "
                              "the filter's")
         sf = SegmentFrame.build(segs, g, c.range_max, c.max_segment_heading, c.range_scale,
@@ -571,6 +571,12 @@ class HistogramLaneFilter:
         phi = float((win * self._P[i0:i1, j0:j1]).sum() / s)
         conf = float(b[max(i - 2, 0) : i + 3, max(j - 2, 0) : j + 3].sum())
         return d, phi, conf
+
+
+def _same_structure(a: RoadShapes, b: RoadShapes) -> bool:
+    """Whether two sets of road-shape hypotheses differ only in their curvatures (the same
+    pure pieces, transitions and change points: a belief over one is one over the other)."""
+    return (a.K, a.T, a.L) == (b.K, b.T, b.L)
 
 
 def votes(segs: GroundSegments, geometry: LaneGeometry, cfg: LaneFilterConfig
